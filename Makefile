@@ -1,0 +1,32 @@
+# Two commands do all the set-up on a fresh machine:
+#   make demo   creates .venv when missing, installs moma, runs `moma demo`
+#   make test   creates .venv when missing, installs moma with its test extras, runs the default suite
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# torch first, pinned to the CPU build that lies on this machine's disk: an unpinned torch may pull
+# a multi-GB CUDA build. The package itself accepts torch>=2.2,<3.
+TORCH ?= torch==2.13.0
+
+.PHONY: demo test test-slow venv clean
+
+$(BIN)/moma: pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q "$(TORCH)"
+	$(BIN)/python -m pip install -q -e ".[test]"
+	touch $(BIN)/moma
+
+venv: $(BIN)/moma
+
+demo: venv
+	$(BIN)/moma demo
+
+test: venv
+	$(BIN)/python -m pytest -m "not slow" -q
+
+test-slow: venv
+	$(BIN)/python -m pytest -m slow -q
+
+clean:
+	rm -rf $(VENV) build *.egg-info src/*.egg-info
