@@ -1,0 +1,76 @@
+"""The ``moma`` command line.
+
+Each part of moma adds its own subcommands through a ``register(subparsers)`` function in its own
+``cli`` module (listed in ``_REGISTRARS``), so that this file stays a thin dispatcher. A subcommand
+sets ``func(args) -> int | None`` on its parser. Errors print as one line; ``--debug`` shows the
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import traceback
+
+# Modules whose register(subparsers) adds subcommands, in the order --help lists them.
+_REGISTRARS = [
+    "moma.envs.cli",
+    "moma.experts.cli",
+    "moma.data.cli",
+    "moma.tabular.cli",
+    "moma.experiments.cli",
+    "moma.algorithms.cli",
+    "moma.demo",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="moma",
+        description="moma: game-theoretic imitation learning (Swamy et al., ICML 2021).",
+    )
+    parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
+    parser.add_argument("--version", action="version", version=_version())
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _REGISTRARS:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name == name:  # that part of moma is not written yet
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def _version() -> str:
+    from moma import __version__
+
+    return f"moma {__version__}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        code = args.func(args)
+    except KeyboardInterrupt:
+        print("moma: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:  # one readable line unless --debug
+        if args.debug:
+            traceback.print_exc()
+        else:
+            kind = type(err).__name__
+            print(f"moma: error: {kind}: {err}", file=sys.stderr)
+            print("  (run with --debug for the traceback)", file=sys.stderr)
+        return 1
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
