@@ -1,1 +1,15 @@
-"""moma.envs."""
+"""Environments: the registry, make_env / make_vec_env, wrappers, forest navigation."""
+
+from moma.envs.registry import ENVS, EnvInfo, env_info, env_spaces, make_env, make_vec_env, register_moma_envs
+from moma.envs.wrappers import TruncateObservation
+
+__all__ = [
+    "ENVS",
+    "EnvInfo",
+    "TruncateObservation",
+    "env_info",
+    "env_spaces",
+    "make_env",
+    "make_vec_env",
+    "register_moma_envs",
+]

@@ -1,0 +1,202 @@
+"""Trainers and figures, by name.
+
+A trainer is registered as a ``"module:function"`` string and imported only when a run needs it,
+in whichever process runs it (the sweep sends the string, not the function, to pool and Ray
+workers, so a trainer registered at run time in the driver works there too). The paper's
+algorithms have their expected homes declared below; until a module exists, its figures say which
+part of moma will add it. See ``moma.experiments`` for the trainer contract.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Callable, Literal, Mapping, Sequence
+
+from moma.errors import ConfigError, MomaError
+from moma.experiments.spec import RunSpec
+
+TrainerFn = Callable[..., Mapping[str, float]]
+Scale = Literal["quick", "paper"]
+SCALES: tuple[str, ...] = ("quick", "paper")
+#: x axes of a figure. "n_trajectories" and "horizon" read x from the spec (n_trajectories, or
+#: overrides["horizon"]) and y from each run's last evaluation; "env_steps" and "rounds" plot the
+#: whole curve of evaluation points.
+X_AXES = ("n_trajectories", "env_steps", "rounds", "horizon")
+CURVE_AXES = ("env_steps", "rounds")
+
+
+class TrainerNotAvailable(MomaError):
+    """A figure needs a trainer whose module is not written (or not importable) yet."""
+
+
+# Where the paper's trainers live, and which part of moma adds each one.
+_PLANNED: dict[str, tuple[str, str]] = {
+    "bc": ("moma.algorithms.bc:train_run", "the algorithms issue (offline: BC, ValueDICE, AdVIL)"),
+    "valuedice": ("moma.algorithms.valuedice:train_run", "the algorithms issue (offline: BC, ValueDICE, AdVIL)"),
+    "advil": ("moma.algorithms.advil:train_run", "the algorithms issue (offline: BC, ValueDICE, AdVIL)"),
+    "gail": ("moma.algorithms.gail:train_run", "the algorithms issue (online: GAIL, SQIL, AdRIL)"),
+    "sqil": ("moma.algorithms.sqil:train_run", "the algorithms issue (online: GAIL, SQIL, AdRIL)"),
+    "adril": ("moma.algorithms.adril:train_run", "the algorithms issue (online: GAIL, SQIL, AdRIL)"),
+    "dagger": ("moma.algorithms.dagger:train_run", "the algorithms issue (interactive: DAgger, DAeQuIL)"),
+    "daequil": ("moma.algorithms.daequil:train_run", "the algorithms issue (interactive: DAgger, DAeQuIL)"),
+    "bounds": ("moma.tabular.experiments:train_run", "the tabular issue (exact bounds on UNICYCLE and random MDPs)"),
+}
+_TRAINERS: dict[str, str] = {"toy": "moma.experiments.toy:train_run"}
+_TRAINERS.update({name: target for name, (target, _) in _PLANNED.items()})
+
+
+def register_trainer(name: str, fn: str | TrainerFn) -> None:
+    """Register ``fn(spec, ctx) -> dict`` under ``name`` (replacing any earlier one).
+
+    Pass ``"package.module:function"``: it is imported lazily, by each worker. A function object
+    is accepted when it can be found again by its module and qualified name (a top-level
+    function), since worker processes import it; lambdas and closures are refused.
+    """
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"trainer name must be a non-empty string, got {name!r}")
+    if callable(fn) and not isinstance(fn, str):
+        target = f"{fn.__module__}:{fn.__qualname__}"
+        try:
+            same = resolve_target(target) is fn
+        except Exception:
+            same = False
+        if not same:
+            raise ConfigError(
+                f"trainer {name!r}: {target} cannot be imported by a worker process; "
+                "register a top-level function by its 'module:function' path"
+            )
+        fn = target
+    if not isinstance(fn, str) or ":" not in fn:
+        raise ConfigError(f"trainer {name!r}: expected 'module:function', got {fn!r}")
+    _TRAINERS[name] = fn
+
+
+def trainer_target(name: str) -> str:
+    """The ``module:function`` string registered under ``name``."""
+    try:
+        return _TRAINERS[name]
+    except KeyError:
+        raise ConfigError(f"no trainer named {name!r}; known: {', '.join(sorted(_TRAINERS))}") from None
+
+
+def trainer_names() -> list[str]:
+    return sorted(_TRAINERS)
+
+
+def resolve_target(target: str) -> TrainerFn:
+    """Import ``module:function`` (dotted attributes allowed after the colon)."""
+    module_name, _, attr = target.partition(":")
+    obj = importlib.import_module(module_name)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise ConfigError(f"{target} is not callable")
+    return obj
+
+
+def trainer_available(name: str) -> bool:
+    """Whether the trainer's module can be imported and has the function (imports it)."""
+    try:
+        resolve_target(trainer_target(name))
+    except (ImportError, AttributeError, ConfigError):
+        return False
+    return True
+
+
+def check_trainers(names: Sequence[str], what: str) -> None:
+    """Raise ``TrainerNotAvailable`` naming the part of moma that adds the missing trainers."""
+    missing = [n for n in dict.fromkeys(names) if not trainer_available(n)]
+    if not missing:
+        return
+    by = sorted({_PLANNED[n][1] for n in missing if n in _PLANNED and _TRAINERS[n] == _PLANNED[n][0]})
+    where = f"; {' and '.join(by)} will add {'it' if len(missing) == 1 else 'them'}" if by else ""
+    raise TrainerNotAvailable(
+        f"{what} needs the trainer{'s' if len(missing) > 1 else ''} {', '.join(missing)}, "
+        f"not importable yet ({', '.join(_TRAINERS[n] for n in missing)}){where}"
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+
+
+@dataclasses.dataclass(frozen=True)
+class FigureSpec:
+    """One figure of the paper: how to build its runs and how to draw them.
+
+    name: the ``moma reproduce`` name.
+    title: the plot title; description: one paragraph for the report.
+    build_runs: scale ("quick" or "paper") -> the RunSpecs of the sweep.
+    x_axis: one of ``X_AXES``; y_label: the y axis label.
+    y_key: a key of the runs' final metrics to plot; None means the mean return of the last
+        evaluation point (``ctx.record_eval``); curve figures always plot the evaluation points.
+    expert: env -> the expert's return, the dashed line (absent: no line).
+    paper: (env, line, x) -> the value the paper reports or shows at that point.
+    paper_note: where the paper values come from (how exact they are).
+    estimate_s: (spec, scale) -> seconds one run takes on this machine, before any is measured.
+    line: spec -> the legend entry of its curve (default: the algorithm).
+    """
+
+    name: str
+    title: str
+    build_runs: Callable[[str], list[RunSpec]]
+    x_axis: str
+    estimate_s: Callable[[RunSpec, str], float]
+    description: str = ""
+    y_label: str = "J(π)"
+    y_key: str | None = None
+    expert: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    paper: Mapping[tuple[str, str, float], float] = dataclasses.field(default_factory=dict)
+    paper_note: str = ""
+    line: Callable[[RunSpec], str] = lambda spec: spec.algorithm
+
+    def __post_init__(self) -> None:
+        if self.x_axis not in X_AXES:
+            raise ConfigError(f"figure {self.name!r}: x_axis must be one of {X_AXES}")
+
+    def runs(self, scale: str) -> list[RunSpec]:
+        if scale not in SCALES:
+            raise ConfigError(f"scale must be one of {SCALES}, got {scale!r}")
+        specs = self.build_runs(scale)
+        ids = [s.run_id for s in specs]
+        if len(set(ids)) != len(ids):
+            raise ConfigError(f"figure {self.name!r} ({scale}) repeats a run")
+        return specs
+
+    def trainers(self, scale: str = "paper") -> list[str]:
+        return list(dict.fromkeys(s.algorithm for s in self.build_runs(scale)))
+
+    def x_of(self, spec: RunSpec) -> float | None:
+        """x of a run for the point figures (None for curve figures)."""
+        if self.x_axis == "n_trajectories":
+            return spec.n_trajectories
+        if self.x_axis == "horizon":
+            return spec.overrides.get("horizon")
+        return None
+
+
+_FIGURES: dict[str, FigureSpec] = {}
+
+
+def register_figure(name: str, figure: FigureSpec) -> None:
+    if name != figure.name:
+        raise ConfigError(f"figure registered as {name!r} is named {figure.name!r}")
+    _FIGURES[name] = figure
+
+
+def get_figure(name: str) -> FigureSpec:
+    _load_builtin_figures()
+    try:
+        return _FIGURES[name]
+    except KeyError:
+        raise ConfigError(f"no figure named {name!r}; known: {', '.join(figure_names())}") from None
+
+
+def figure_names() -> list[str]:
+    _load_builtin_figures()
+    return list(_FIGURES)
+
+
+def _load_builtin_figures() -> None:
+    import moma.experiments.figures  # noqa: F401  (registers the paper's figures on import)
