@@ -27,6 +27,7 @@ class EnvInfo:
     paper_expert_file: str | None = None
     preset: str | None = None  # moma.experts.presets name
     in_paper: bool = False
+    expert_obs: str | None = None  # info key the expert reads instead of the observation
 
 
 ENVS: dict[str, EnvInfo] = {
@@ -44,7 +45,7 @@ ENVS: dict[str, EnvInfo] = {
                 "LunarLander-v2", "lunarlander_expert.zip", "ppo-lunarlander", True),
         EnvInfo("moma/LunarLanderTruncated-v3", "LunarLander-v3, learner sees 6 dims (legs hidden); "
                 "info['full_obs'] has all 8", "box2d", 282.0, "LunarLander-v2", "lunarlander_expert.zip",
-                "ppo-lunarlander", True),
+                "ppo-lunarlander", True, "full_obs"),
         EnvInfo("moma/Forest-v0", "forest navigation (Appendix D): heading in [0, pi] through 100 trees",
                 "moma", 65.0, None, None, None, True),
         EnvInfo("CartPole-v1", "classic cart-pole, discrete (fast tests, demo)", "classic", 500.0,

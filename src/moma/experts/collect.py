@@ -1,0 +1,57 @@
+"""Collecting demonstrations from any expert: n trajectories, seeds recorded, returns stored."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from moma.data.dataset import Dataset
+from moma.rollout import run_episodes
+
+
+def collect_demos(
+    expert: Any,
+    env_id: str,
+    n_trajs: int,
+    seed: int = 0,
+    n_envs: int | None = None,
+    deterministic: bool = True,
+    rng: np.random.Generator | None = None,
+    progress=None,
+) -> Dataset:
+    """Roll out ``expert`` for ``n_trajs`` episodes (episode k seeded ``seed + k``) into a Dataset.
+
+    Each trajectory keeps its final observation, rewards, how it ended, its seed and return. An
+    expert that reads the full state of a truncated environment (``EnvInfo.expert_obs``) is fed
+    ``info["full_obs"]``; the stored observations are what the learner sees."""
+    from moma.envs import env_info
+
+    info = env_info(env_id)
+    episodes = run_episodes(
+        expert,
+        env_id,
+        n_trajs,
+        seed=seed,
+        n_envs=n_envs,
+        deterministic=deterministic,
+        actor_obs=None if info is None else info.expert_obs,
+        rng=rng,
+        progress=progress,
+    )
+    trajs = []
+    for i, episode in enumerate(episodes):
+        meta = dict(episode.trajectory.meta, index=i)
+        trajs.append(episode.trajectory.replace(meta=meta))
+    returns = np.array([t.ret for t in trajs])
+    return Dataset(
+        trajs,
+        env_id=env_id,
+        meta={
+            "expert": repr(expert),
+            "seed": seed,
+            "deterministic": deterministic,
+            "mean_return": float(returns.mean()),
+            "std_return": float(returns.std()),
+        },
+    )

@@ -1,0 +1,136 @@
+"""Running episodes: the engine behind demonstrations, evaluation and interactive rounds.
+
+``run_episodes`` plays ``n_episodes`` episodes, episode k reset with seed ``seed + k``, on
+``n_envs`` copies stepped in lockstep so that the policy sees one batch of observations per step.
+An episode's seed never depends on how many copies run, so results are the same with 1 or 8
+copies. Only copies with an episode in progress are stepped.
+
+The actor is anything with ``act(obs, deterministic=...)`` (moma's experts and policies),
+``predict(obs, deterministic=...)`` (SB3 models) or a plain callable ``obs_batch -> actions``. With
+``actor_obs="full_obs"`` the actor reads ``info["full_obs"]`` instead of the observation (an expert
+on the truncated LunarLander).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from moma.data.trajectory import Trajectory
+
+
+def as_action_fn(actor: Any, deterministic: bool = True, rng: np.random.Generator | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """A batched ``obs -> actions`` function for any kind of actor."""
+    if hasattr(actor, "act"):
+        return lambda obs: actor.act(obs, deterministic=deterministic, rng=rng)
+    if hasattr(actor, "predict"):
+        return lambda obs: actor.predict(obs, deterministic=deterministic)[0]
+    if callable(actor):
+        return actor
+    raise TypeError(f"cannot act with {type(actor).__name__}: expected act(), predict() or a callable")
+
+
+@dataclass
+class Episode:
+    trajectory: Trajectory
+    full_obs: np.ndarray | None = None  # (T + 1, full_dim) when the env exposes info["full_obs"]
+    infos: list[dict] = field(default_factory=list)  # the final step's info is infos[-1]
+
+    @property
+    def ret(self) -> float:
+        return float(self.trajectory.rewards.sum())
+
+
+def run_episodes(
+    actor: Any,
+    env_id: str,
+    n_episodes: int,
+    seed: int = 0,
+    n_envs: int | None = None,
+    deterministic: bool = True,
+    actor_obs: str | None = None,
+    rng: np.random.Generator | None = None,
+    env_kwargs: dict | None = None,
+    keep_infos: bool = False,
+    progress: Callable[[int], None] | None = None,
+    max_steps: int | None = None,
+) -> list[Episode]:
+    """Play ``n_episodes`` episodes; return them in seed order with full trajectories."""
+    from moma.envs import make_env
+
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
+    n_envs = min(n_episodes, n_envs or min(n_episodes, 8))
+    act = as_action_fn(actor, deterministic=deterministic, rng=rng)
+    envs = [make_env(env_id, **(env_kwargs or {})) for _ in range(n_envs)]
+    results: list[Episode | None] = [None] * n_episodes
+    # per-copy episode state
+    episode_of = [-1] * n_envs
+    buffers: list[dict[str, list]] = [{} for _ in range(n_envs)]
+    obs_now: list[Any] = [None] * n_envs
+    info_now: list[dict] = [{} for _ in range(n_envs)]
+    next_episode = 0
+
+    def start(i: int) -> None:
+        nonlocal next_episode
+        k = next_episode
+        next_episode += 1
+        obs, info = envs[i].reset(seed=seed + k)
+        episode_of[i] = k
+        obs_now[i], info_now[i] = obs, info
+        buffers[i] = {"obs": [obs], "acts": [], "rewards": [], "full": [info.get("full_obs")], "infos": []}
+
+    for i in range(n_envs):
+        start(i)
+    try:
+        while any(k >= 0 for k in episode_of):
+            active = [i for i in range(n_envs) if episode_of[i] >= 0]
+            if actor_obs is None:
+                batch = np.stack([np.asarray(obs_now[i]) for i in active])
+            else:
+                batch = np.stack([np.asarray(info_now[i][actor_obs]) for i in active])
+            actions = np.asarray(act(batch))
+            for j, i in enumerate(active):
+                action = actions[j]
+                obs, reward, terminated, truncated, info = envs[i].step(action)
+                buf = buffers[i]
+                buf["acts"].append(action)
+                buf["rewards"].append(float(reward))
+                buf["obs"].append(obs)
+                buf["full"].append(info.get("full_obs"))
+                if keep_infos:
+                    buf["infos"].append(info)
+                obs_now[i], info_now[i] = obs, info
+                if max_steps is not None and len(buf["acts"]) >= max_steps and not terminated:
+                    truncated = True
+                if terminated or truncated:
+                    k = episode_of[i]
+                    results[k] = _finish(buf, bool(terminated), bool(truncated), seed + k, info, keep_infos)
+                    if progress is not None:
+                        progress(1)
+                    if next_episode < n_episodes:
+                        start(i)
+                    else:
+                        episode_of[i] = -1
+    finally:
+        for env in envs:
+            env.close()
+    return results  # type: ignore[return-value]
+
+
+def _finish(buf: dict, terminated: bool, truncated: bool, seed: int, info: dict, keep_infos: bool) -> Episode:
+    rewards = np.asarray(buf["rewards"], dtype=np.float64)
+    acts = np.asarray(buf["acts"])
+    traj = Trajectory(
+        obs=np.asarray(buf["obs"]),
+        acts=acts,
+        rewards=rewards,
+        terminated=terminated,
+        truncated=truncated and not terminated,
+        meta={"seed": seed, "return": float(rewards.sum()), "length": len(acts)},
+    )
+    full = None if buf["full"][0] is None else np.asarray(buf["full"])
+    infos = buf["infos"] if keep_infos else [info]
+    return Episode(traj, full, infos)
