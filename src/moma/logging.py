@@ -61,8 +61,8 @@ class MetricsLogger:
         self._t0 = time.time()
         jsonl, csv = self.run_dir / METRICS_JSONL, self.run_dir / METRICS_CSV
         if resume is not None:
-            self._jsonl_rows = _truncate_lines(jsonl, int(resume["jsonl_rows"]))
-            self._csv_rows = _truncate_lines(csv, int(resume["csv_rows"]) + 1) - 1
+            self._jsonl_rows = truncate_lines(jsonl, int(resume["jsonl_rows"]))
+            self._csv_rows = max(truncate_lines(csv, int(resume["csv_rows"]) + 1) - 1, 0)
             self.last_step = int(resume["last_step"])
         elif fresh:
             for path in (jsonl, csv):
@@ -71,8 +71,8 @@ class MetricsLogger:
                 old.unlink()
             self._jsonl_rows, self._csv_rows, self.last_step = 0, 0, -1
         else:  # append: only drop a partial last line
-            self._jsonl_rows = _truncate_lines(jsonl, None)
-            self._csv_rows = max(_truncate_lines(csv, None) - 1, 0)
+            self._jsonl_rows = truncate_lines(jsonl, None)
+            self._csv_rows = max(truncate_lines(csv, None) - 1, 0)
             self.last_step = _last_step(jsonl)
         self._jsonl = open(jsonl, "a", encoding="utf-8")
         new_csv = not csv.exists() or csv.stat().st_size == 0
@@ -197,7 +197,7 @@ def read_jsonl(path: str | os.PathLike) -> list[dict[str, Any]]:
     return rows
 
 
-def _truncate_lines(path: Path, keep: int | None) -> int:
+def truncate_lines(path: Path, keep: int | None) -> int:
     """Keep the first ``keep`` complete lines of ``path`` (all when None); return how many remain."""
     if not path.exists():
         return 0
