@@ -1,0 +1,110 @@
+"""``moma expert train | evaluate | convert``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+EXPERT_HELP = "'paper' (the paper's released expert for --env), 'forest' (scripted), or a path to a zip or expert folder"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("expert", help="train, evaluate and convert experts", description="Train, evaluate and convert experts.")
+    s = p.add_subparsers(dest="expert_command", metavar="ACTION", required=True)
+
+    t = s.add_parser("train", help="train an SB3 expert with a preset (Tables 4 and 5 for Bullet tasks)")
+    t.add_argument("env", help="environment id (see `moma envs`)")
+    t.add_argument("--preset", default=None, help="expert preset (default: the environment's); see moma.experts.presets")
+    t.add_argument("--steps", type=int, default=None, help="total environment steps (default: the preset's)")
+    t.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    t.add_argument("--out", type=Path, default=None, help="output folder (default: experts/<env>)")
+    t.add_argument("--checkpoint-every", type=int, default=50_000, help="steps between checkpoints (default 50000)")
+    t.add_argument("--no-resume", action="store_true", help="start afresh even if checkpoints exist")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(func=_train)
+
+    e = s.add_parser("evaluate", help="J(pi) of an expert or policy over N seeded episodes")
+    e.add_argument("expert", help=EXPERT_HELP)
+    e.add_argument("--env", required=True, help="environment id")
+    e.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10, as the paper)")
+    e.add_argument("--seed", type=int, default=None, help="seed of the first episode (default: moma's evaluation seed)")
+    e.add_argument("--stochastic", action="store_true", help="sample actions instead of acting deterministically")
+    e.set_defaults(func=_evaluate)
+
+    c = s.add_parser("convert", help="convert a 2021 paper expert zip into a moma policy file")
+    c.add_argument("expert", help=EXPERT_HELP)
+    c.add_argument("--env", default=None, help="environment id (checks the spaces)")
+    c.add_argument("--out", type=Path, required=True, help="output policy zip")
+    c.set_defaults(func=_convert)
+
+
+def _train(args) -> int:
+    from moma.console import console
+    from moma.experts.train import train_expert
+
+    out = args.out or Path("experts") / args.env.replace("/", "_")
+    console.print(f"training an expert for {args.env} into {out} (resumes from its checkpoints)")
+    train_expert(
+        args.env,
+        out,
+        preset=args.preset,
+        total_timesteps=args.steps,
+        seed=args.seed,
+        resume=not args.no_resume,
+        checkpoint_every=args.checkpoint_every,
+        progress_bar=not args.no_progress,
+    )
+    import json
+
+    meta = json.loads((out / "expert.json").read_text())
+    ev = meta.get("evaluation")
+    if ev:
+        console.print(f"final expert: J = {ev['mean']:.1f} +- {ev['stderr']:.1f} over {ev['n']} episodes")
+    console.print(f"saved {out / 'expert.zip'}")
+    return 0
+
+
+def _evaluate(args) -> int:
+    from moma.console import console, progress_bar
+    from moma.envs import env_info
+    from moma.evaluation import DEFAULT_EVAL_SEED, evaluate
+    from moma.experts import load_expert
+
+    expert = load_expert(args.expert, args.env)
+    info = env_info(args.env)
+    reads_full = info is not None and info.expert_obs is not None and getattr(expert, "observation_space", None) is not None
+    actor_obs = None
+    if reads_full and expert.observation_space.shape != _learner_shape(args.env):
+        actor_obs = info.expert_obs
+    with progress_bar(f"evaluating on {args.env}", args.episodes) as advance:
+        result = evaluate(
+            expert,
+            args.env,
+            n_episodes=args.episodes,
+            seed=DEFAULT_EVAL_SEED if args.seed is None else args.seed,
+            deterministic=not args.stochastic,
+            actor_obs=actor_obs,
+            progress=advance,
+        )
+    console.print(str(result))
+    console.print("returns: " + ", ".join(f"{r:.1f}" for r in result.returns))
+    console.print(f"seeds: {result.seeds[0]}..{result.seeds[-1]}")
+    return 0
+
+
+def _learner_shape(env_id: str):
+    from moma.envs import env_spaces
+
+    return env_spaces(env_id)[0].shape
+
+
+def _convert(args) -> int:
+    from moma.console import console
+    from moma.experts import load_expert
+    from moma.policies import MomaPolicy
+
+    expert = load_expert(args.expert, args.env)
+    if not isinstance(expert, MomaPolicy):
+        raise SystemExit(f"moma: error: {args.expert} is a {type(expert).__name__}; only paper zips and moma policies convert")
+    expert.save(args.out)
+    console.print(f"saved {args.out} (load it with moma.policies.load_policy)")
+    return 0
