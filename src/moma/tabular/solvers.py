@@ -1,0 +1,268 @@
+"""The game solvers of Theorem 1 (supplementary A.3), exact in the tabular case.
+
+Both solve min_pi max_{f in F} U_j(pi, f) for a target delta and return the learner's half.
+The game's value is 0 (pi_E is in Pi), so a policy's equilibrium gap is sup_f U_j(pi, f), which
+we compute exactly at every iteration (``payoffs.best_response``).
+
+- ``solve_primal``: the policy player runs multiplicative weights at every (t, s) on the losses
+  Q_t^{pi_k}(s, .) of the cost that f_k induces (the MDP-E / policy-mirror-descent scheme: by the
+  PDL its regret against pi_E splits into per-state expert problems weighted by d^E, so it is
+  no-regret); f_k best-responds. Returns the best iterate (step 4 of the primal procedure).
+- ``solve_dual``: f runs projected online gradient ascent; the policy best-responds to
+  U_j(pi, f_k) - alpha H(pi) by soft value iteration. Returns argmin_pi U_j(pi, f_bar) - alpha H(pi)
+  (step 4 of the dual procedure) with alpha and delta' from ``theorem1_parameters``.
+
+The entropy H. For U_1 and U_3, H is the causal entropy of ``mdp.policy_entropy`` (what soft value
+iteration maximises). U_2 only sees pi on the expert's states, so its regulariser is the causal
+entropy measured on d^E (``policy_entropy(weights=d^E)``); its best response is a softmax at every
+(t, s). Both lie in [0, T ln|A|], inside the [0, T (ln|A| + ln|S|)] that Lemma 8 uses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from moma.errors import ConfigError
+from moma.tabular.mdp import (
+    TabularMDP,
+    _softmax,
+    as_policy,
+    policy_entropy,
+    q_values,
+    soft_value_iteration,
+    state_occupancy,
+    uniform_policy,
+)
+from moma.tabular.payoffs import (
+    MomentClass,
+    best_response,
+    check_moment,
+    default_class,
+    moment_vector,
+)
+
+
+@dataclass(frozen=True)
+class SolverResult:
+    """What a game solver returns.
+
+    Attributes:
+        policy: (T, S, A) the learner's half of the equilibrium.
+        gaps: (n_iter,) sup_f U_j(pi, f) of the policy the solver would return at each iteration
+            (primal: that iteration's pi_k; dual: argmin_pi U_j(pi, f_bar_k) - alpha H(pi)).
+        best_gap: sup_f U_j(policy, f), exact.
+        n_iter: iterations run.
+        delta: the target.
+        reached: best_gap <= delta.
+        alpha: entropy temperature (0 for the primal solver).
+        delta_prime: the regularised-game accuracy Theorem 1 asks for (dual only, else nan).
+        reg_gaps: (n_iter,) dual only: duality gap of (pi_hat_k, f_bar_k) in the regularised game
+            U_j - alpha H, i.e. sup_f U_j(pi_hat_k, f) - U_j(pi_hat_k, f_bar_k).
+        f: (T, S, A) the last best response (primal) or f_bar (dual).
+    """
+
+    policy: np.ndarray
+    gaps: np.ndarray
+    best_gap: float
+    n_iter: int
+    delta: float
+    reached: bool
+    alpha: float = 0.0
+    delta_prime: float = float("nan")
+    reg_gaps: np.ndarray | None = None
+    f: np.ndarray | None = None
+
+
+def q_range(j: int, cls: MomentClass) -> float:
+    """Q_M of Lemma 8: max minus min Q-value of the cost f induces on the learner.
+
+    U_1 charges f / T per step and U_2 charges f_t / T at each expert state: over T steps
+    the Q-values lie in [-B, B], range 2B. U_3 charges (f - E_{pi_E} f) / T, in [-2B/T, 2B/T]:
+    range 4B. (For a linear class B bounds w, not f, so this is an upper bound only for the box.)
+    """
+    j = check_moment(j)
+    return (4.0 if j == 3 else 2.0) * cls.bound
+
+
+def theorem1_parameters(delta: float, mdp: TabularMDP, q_max: float) -> tuple[float, float]:
+    """alpha and delta' of the dual case of Theorem 1 (end of supplementary A.3):
+    alpha = delta / (2 T (ln|A| + ln|S|)),  delta' = delta^2 alpha / (32 Q_M^2)."""
+    if not np.isfinite(delta) or delta <= 0:
+        raise ConfigError(f"delta = {delta}, expected a target > 0")
+    log_size = np.log(mdp.A) + np.log(mdp.S)
+    if log_size <= 0:
+        raise ConfigError("the dual solver needs |S| |A| >= 2 (ln|A| + ln|S| > 0)")
+    alpha = delta / (2.0 * mdp.T * log_size)
+    return float(alpha), float(delta**2 * alpha / (32.0 * q_max**2))
+
+
+def learner_cost(j: int, mdp: TabularMDP, pi_E: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """(T, S, A) per-step cost c with U_j(pi, f) = E_pi[sum_t c_t(s_t, a_t)] + const (j = 1, 3),
+    or the coefficient of pi_t(a|s) at each expert state (j = 2, no dynamics: U_2 does not
+    depend on where pi goes)."""
+    if j == 3:
+        # f_t(s, a) - E_{a' ~ pi_E,t(s)} f_t(s, a'): the on-policy Q payoff's integrand
+        return (f - (pi_E * f).sum(-1, keepdims=True)) / mdp.T
+    return f / mdp.T
+
+
+def regularised_response(j: int, mdp: TabularMDP, pi_E: np.ndarray, f: np.ndarray,
+                         alpha: float) -> np.ndarray:
+    """argmin_pi U_j(pi, f) - alpha H_j(pi), exactly (see the module docstring for H_j)."""
+    c = learner_cost(j, mdp, pi_E, f)
+    if j == 2:
+        # per (t, s): min <pi, c> - alpha H(pi) -> softmax(-c / alpha); at alpha = 0 the argmin
+        if alpha == 0:
+            pi = np.zeros_like(c)
+            np.put_along_axis(pi, c.argmin(-1)[..., None], 1.0, axis=-1)
+            return pi
+        return _softmax(-c / alpha)
+    return soft_value_iteration(mdp, alpha, r=-c)[0]
+
+
+def regularised_entropy(j: int, mdp: TabularMDP, pi: np.ndarray, pi_E: np.ndarray) -> float:
+    """H_j(pi): causal entropy, on d^E for the off-policy game j = 2."""
+    if j == 2:
+        return policy_entropy(mdp, pi, weights=state_occupancy(mdp, pi_E))
+    return policy_entropy(mdp, pi)
+
+
+def _policy_losses(j: int, mdp: TabularMDP, pi: np.ndarray, pi_E: np.ndarray,
+                   f: np.ndarray) -> np.ndarray:
+    """(T, S, A) losses for the per-(t, s) experts of the primal policy player."""
+    c = learner_cost(j, mdp, pi_E, f)
+    if j == 2:
+        return c
+    Q, _ = q_values(mdp, pi, r=c)  # Q_t^{pi}(s, a) of the cost c
+    return Q
+
+
+def solve_primal(
+    j: int,
+    mdp: TabularMDP,
+    pi_E,
+    delta: float,
+    cls: MomentClass | None = None,
+    max_iter: int = 2000,
+    lr: float = 1.0,
+) -> SolverResult:
+    """Primal case of Theorem 1: no-regret policy player, best-responding f, best iterate.
+
+    Args:
+        j: 1 (reward), 2 (off-Q) or 3 (on-Q) moments.
+        delta: target for sup_f U_j(pi_hat, f); stops as soon as an iterate reaches it.
+        cls: the moment class (``default_class(j)`` when None).
+        max_iter: iteration cap N.
+        lr: scale of the multiplicative-weights step eta_k = lr sqrt(8 ln|A| / k) / L, with L
+            the losses' range (the anytime Hedge rate).
+    """
+    j = check_moment(j)
+    pi_E = as_policy(pi_E, mdp, "pi_E")
+    cls = default_class(j, mdp) if cls is None else cls
+    loss_range = q_range(j, cls) / (mdp.T if j == 2 else 1.0)
+    pi = uniform_policy(mdp)
+    log_pi = np.log(pi)
+    gaps, best, best_pi, f = [], np.inf, pi, None
+    for k in range(1, max_iter + 1):
+        gap, f = best_response(moment_vector(j, mdp, pi, pi_E), cls)
+        gaps.append(gap)
+        if gap < best:
+            best, best_pi = gap, pi
+        if best <= delta:
+            break
+        eta = lr * np.sqrt(8.0 * np.log(max(mdp.A, 2)) / k) / loss_range
+        log_pi = log_pi - eta * _policy_losses(j, mdp, pi, pi_E, f)
+        log_pi -= log_pi.max(-1, keepdims=True)
+        pi = _softmax(log_pi)
+    return SolverResult(
+        policy=best_pi, gaps=np.array(gaps), best_gap=float(best), n_iter=len(gaps),
+        delta=delta, reached=bool(best <= delta), f=f,
+    )
+
+
+def _project(x: np.ndarray, cls: MomentClass) -> np.ndarray:
+    """Euclidean projection of f (box class) or w (linear class) onto the class."""
+    B = cls.bound
+    if cls.is_box or cls.constraint == "box":
+        return np.clip(x, -B, B)
+    if cls.constraint == "l2":
+        n = np.linalg.norm(x, axis=-1, keepdims=True)
+        return x * np.minimum(1.0, B / np.maximum(n, 1e-300))
+    raise ConfigError("the dual solver supports box classes and linear 'box' / 'l2' classes")
+
+
+def solve_dual(
+    j: int,
+    mdp: TabularMDP,
+    pi_E,
+    delta: float,
+    cls: MomentClass | None = None,
+    max_iter: int = 2000,
+    lr: float = 1.0,
+    alpha: float | None = None,
+) -> SolverResult:
+    """Dual case of Theorem 1: no-regret f player against an entropy-regularised best response.
+
+    f (or w for a linear class) follows projected online gradient ascent on the linear payoff,
+    f_{k+1} = Proj_F(f_k + eta_k M_j(pi_k)), pi_k = argmin U_j(pi, f_k) - alpha H(pi), with the
+    anytime no-regret rate eta_k = eta_0 / sqrt(k). Against a soft best response the f player is
+    doing gradient ascent on a concave function whose gradient M_j(pi(f)) is (1 / (alpha T^2))-
+    Lipschitz per step (pi(f) is a softmax of -f / (alpha T)), so eta_0 = 10 lr alpha T^2 (over T
+    more for a stationary class, whose gradient sums T steps; over max ||phi||^2 for a linear
+    class); a step of the class's diameter instead makes f bounce between its faces. At every iteration
+    we form the returned candidate pi_hat_k = argmin U_j(pi, f_bar_k) - alpha H(pi) and stop when
+    sup_f U_j(pi_hat_k, f) <= delta (checked exactly) or when (pi_hat_k, f_bar_k) is a
+    delta'-approximate equilibrium of the regularised game, which by Theorem 1 implies it.
+
+    Args:
+        alpha: temperature; defaults to Theorem 1's delta / (2 T (ln|A| + ln|S|)).
+    """
+    j = check_moment(j)
+    pi_E = as_policy(pi_E, mdp, "pi_E")
+    cls = default_class(j, mdp) if cls is None else cls
+    theorem_alpha, delta_prime = theorem1_parameters(delta, mdp, q_range(j, cls))
+    alpha = theorem_alpha if alpha is None else float(alpha)
+    T, S, A = mdp.T, mdp.S, mdp.A
+    rows = 1 if cls.stationary else T
+    shape = (rows, S, A) if cls.is_box else (rows, cls.features.shape[2])
+
+    def to_f(x: np.ndarray) -> np.ndarray:
+        f = x if cls.is_box else np.einsum("tk,sak->tsa", x, cls.features)
+        return np.broadcast_to(f, (T, S, A))
+
+    def grad(M: np.ndarray) -> np.ndarray:
+        Ms = M.sum(0, keepdims=True) if cls.stationary else M
+        return Ms if cls.is_box else np.einsum("tsa,sak->tk", Ms, cls.features)
+
+    if not alpha > 0:
+        raise ConfigError(f"alpha = {alpha}, the dual solver needs a temperature > 0")
+    eta0 = 10.0 * lr * alpha * T**2 / (T if cls.stationary else 1)
+    if not cls.is_box:
+        eta0 /= max(float(np.max(np.sum(cls.features**2, axis=-1))), 1e-12)
+    x = np.zeros(shape)
+    x_sum = np.zeros(shape)
+    gaps, reg_gaps = [], []
+    best, best_pi, best_fbar = np.inf, None, None
+    for k in range(1, max_iter + 1):
+        pi_k = regularised_response(j, mdp, pi_E, to_f(x), alpha)
+        x_sum += x
+        f_bar = to_f(x_sum / k)
+        pi_hat = regularised_response(j, mdp, pi_E, f_bar, alpha)
+        M_hat = moment_vector(j, mdp, pi_hat, pi_E)
+        gap = best_response(M_hat, cls)[0]
+        gaps.append(gap)
+        reg_gaps.append(gap - float(np.sum(M_hat * f_bar)))
+        if gap < best:
+            best, best_pi, best_fbar = gap, pi_hat, f_bar
+        if gap <= delta or reg_gaps[-1] <= delta_prime:
+            break
+        x = _project(x + eta0 / np.sqrt(k) * grad(moment_vector(j, mdp, pi_k, pi_E)), cls)
+    # Step 4 returns argmin_pi U_j(pi, f_bar) - alpha H(pi); we keep the f_bar whose minimiser
+    # had the smallest exact gap (the last one unless we hit max_iter).
+    return SolverResult(
+        policy=best_pi, gaps=np.array(gaps), best_gap=float(best), n_iter=len(gaps),
+        delta=delta, reached=bool(best <= delta), alpha=alpha, delta_prime=delta_prime,
+        reg_gaps=np.array(reg_gaps), f=np.array(best_fbar),
+    )
