@@ -59,8 +59,9 @@ class LocalPoolExecutor:
     workers: default one per core; each worker gets cores // workers torch threads.
     start_method: "forkserver" (default on Linux: workers fork from a server that has imported
     torch once, so they start fast, and never inherit the driver's threads) or "spawn".
-    retries: a run whose worker dies (killed, out of memory, a segfault) is tried again alone, so
-    that it cannot take others down with it; after ``retries`` such deaths it is marked failed.
+    retries: a run whose worker dies (killed, out of memory, a segfault) is tried again, alone so
+    that it cannot take others down with it, up to ``retries`` times (at least once: a broken pool
+    does not say which of the runs in flight killed it), then marked failed.
     """
 
     name = "local"
@@ -83,16 +84,15 @@ class LocalPoolExecutor:
         return ctx
 
     def run(self, jobs: list[dict], store: Store, on_outcome: Callable[[Outcome], None]) -> None:
-        deaths: dict[str, int] = {}
         suspects = self._run_pool(jobs, self.workers, store, on_outcome)
         # A dead worker breaks the whole pool and every run in flight with it; run those again one
         # at a time (from their checkpoints) to find which one kills its worker.
+        deaths = {job["run_id"]: 1 for job in suspects}
         while suspects:
             job = suspects.pop(0)
-            deaths[job["run_id"]] = deaths.get(job["run_id"], 0) + 1
-            again = self._run_pool([job], 1, store, on_outcome)
-            if again:
-                if deaths[job["run_id"]] > self.retries:
+            if self._run_pool([job], 1, store, on_outcome):
+                deaths[job["run_id"]] += 1
+                if deaths[job["run_id"]] > max(1, self.retries):
                     on_outcome(record_lost(store, job, "worker process died (killed by a signal or crashed) while running this run; see its log.txt"))
                 else:
                     suspects.insert(0, job)

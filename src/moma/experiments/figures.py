@@ -14,16 +14,16 @@ numbers read from the plots are marked as such in ``paper_note``.
 
 from __future__ import annotations
 
-import os
-
 from moma.experiments.registry import FigureSpec, register_figure
 from moma.experiments.spec import RunSpec
+from moma.paths import paper_experts_dir
 
-#: Where the paper's demonstrations live (the authors' release); MOMA_PAPER_DATA overrides it.
-PAPER_DATA = os.environ.get("MOMA_PAPER_DATA", "../shared/data/paper-experts")
+#: Where the paper's demonstrations live (the authors' release; MOMA_PAPER_EXPERTS overrides it).
+#: The path is part of each run's id: a store made elsewhere is recognised when the path matches.
+PAPER_DATA = str(paper_experts_dir() or "../shared/data/paper-experts")
 
 HALF_CHEETAH, ANT = "HalfCheetahBulletEnv-v0", "AntBulletEnv-v0"
-LUNAR_LANDER, FOREST = "LunarLander-v3", "moma/Forest-v0"
+LUNAR_LANDER, FOREST = "moma/LunarLanderTruncated-v3", "moma/Forest-v0"
 
 #: The experts' returns (the dashed lines): README of the paper's data, NOTES.md.
 EXPERT = {HALF_CHEETAH: 2154.0, ANT: 2585.0, LUNAR_LANDER: 279.0, FOREST: 65.0}

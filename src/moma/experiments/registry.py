@@ -95,26 +95,42 @@ def resolve_target(target: str) -> TrainerFn:
     return obj
 
 
-def trainer_available(name: str) -> bool:
-    """Whether the trainer's module can be imported and has the function (imports it)."""
+def trainer_problem(name: str) -> str | None:
+    """Why the trainer cannot be used yet ("not written yet", an import error), or None."""
+    target = trainer_target(name)
+    module_name = target.partition(":")[0]
     try:
-        resolve_target(trainer_target(name))
-    except (ImportError, AttributeError, ConfigError):
-        return False
-    return True
+        resolve_target(target)
+    except ModuleNotFoundError as err:
+        if err.name and (module_name == err.name or module_name.startswith(err.name + ".")):
+            return "not written yet"
+        return f"importing it fails: {type(err).__name__}: {err}"
+    except AttributeError:
+        return f"{module_name} has no {target.partition(':')[2]}"
+    except Exception as err:  # a bug in the module itself: say so, do not call it missing
+        return f"importing it fails: {type(err).__name__}: {err}"
+    return None
+
+
+def trainer_available(name: str) -> bool:
+    """Whether the trainer's module imports and has the function (imports it)."""
+    return trainer_problem(name) is None
 
 
 def check_trainers(names: Sequence[str], what: str) -> None:
     """Raise ``TrainerNotAvailable`` naming the part of moma that adds the missing trainers."""
-    missing = [n for n in dict.fromkeys(names) if not trainer_available(n)]
-    if not missing:
+    problems = {n: p for n in dict.fromkeys(names) if (p := trainer_problem(n))}
+    if not problems:
         return
-    by = sorted({_PLANNED[n][1] for n in missing if n in _PLANNED and _TRAINERS[n] == _PLANNED[n][0]})
-    where = f"; {' and '.join(by)} will add {'it' if len(missing) == 1 else 'them'}" if by else ""
-    raise TrainerNotAvailable(
-        f"{what} needs the trainer{'s' if len(missing) > 1 else ''} {', '.join(missing)}, "
-        f"not importable yet ({', '.join(_TRAINERS[n] for n in missing)}){where}"
-    )
+    if set(problems.values()) == {"not written yet"}:
+        details = f" ({', '.join(_TRAINERS[n] for n in problems)}), not written yet"
+    else:
+        details = ": " + "; ".join(f"{n} ({_TRAINERS[n]}): {p}" for n, p in problems.items())
+    by = sorted({_PLANNED[n][1] for n, p in problems.items()
+                 if p == "not written yet" and n in _PLANNED and _TRAINERS[n] == _PLANNED[n][0]})
+    where = f"; {' and '.join(by)} will add {'it' if len(problems) == 1 else 'them'}" if by else ""
+    plural = "s" if len(problems) > 1 else ""
+    raise TrainerNotAvailable(f"{what} needs the trainer{plural} {', '.join(problems)}{details}{where}")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -314,6 +314,8 @@ def run_sweep(
     store = Store(store_dir)
     exe = make_executor(executor, workers=workers, ray_address=ray_address, retries=retries)
     plan = plan_sweep(specs, store, exe.workers, figure, scale or "quick")
+    # Jobs first: an unknown trainer is an error before anything is written.
+    jobs = [make_job(s, store, exe.threads_per_run, exe.capture) for s in plan.todo]
     for spec in plan.todo:
         store.add(spec)
     store.add_sweep(figure.name if figure else None, scale, [s.run_id for s in specs])
@@ -324,7 +326,6 @@ def run_sweep(
 
     summary = SweepSummary(store.root, len(specs), list(plan.complete), [], [], [], 0.0)
     t0 = time.time()
-    jobs = [make_job(s, store, exe.threads_per_run, exe.capture) for s in plan.todo]
     with _progress(console, len(jobs), progress) as advance:
 
         def on_outcome(outcome: dict[str, Any]) -> None:

@@ -16,6 +16,7 @@ import math
 import os
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -46,6 +47,9 @@ class ToyConfig:
     """SGD step size of the regression."""
     fail_at_step: int | None = None
     """Raise a RuntimeError on reaching this step (a trainer bug)."""
+    fail_once_at_step: int | None = None
+    """Raise on reaching this step on the run's first start only (a transient failure: the next
+    sweep resumes it from its checkpoint)."""
     sleep_per_step: float = 0.0
     """Seconds to sleep each step (to make runs slow enough to interrupt)."""
     die_at_step: int | None = None
@@ -63,6 +67,7 @@ def train_run(spec: RunSpec, ctx: RunContext) -> dict[str, float]:
     cfg = ctx.config(ToyConfig())
     with open(ctx.run_dir / STARTS_FILE, "a") as handle:  # an independent count of starts, for tests
         handle.write(f"{os.getpid()}\n")
+    first_start = count_starts(ctx.run_dir) == 1
 
     state = ctx.load_checkpoint()
     if state is None:
@@ -95,6 +100,8 @@ def train_run(spec: RunSpec, ctx: RunContext) -> dict[str, float]:
             os.kill(os.getpid(), signal.SIGKILL)
         if cfg.fail_at_step is not None and step == cfg.fail_at_step:
             raise RuntimeError(f"toy trainer told to fail at step {step}")
+        if first_start and cfg.fail_once_at_step is not None and step == cfg.fail_once_at_step:
+            raise RuntimeError(f"toy trainer told to fail once at step {step}")
         if step % 10 == 0:
             ctx.logger.log(step, {"loss": loss})
         if step % cfg.eval_every == 0 or step == cfg.steps:
@@ -111,3 +118,11 @@ def train_run(spec: RunSpec, ctx: RunContext) -> dict[str, float]:
         "train/loss": loss,
         "weight_error": float((w - w_true).norm()),
     }
+
+
+def count_starts(run_dir) -> int:
+    """How often ``train_run`` was entered for the run in ``run_dir``."""
+    try:
+        return len((Path(run_dir) / STARTS_FILE).read_text().splitlines())
+    except FileNotFoundError:
+        return 0

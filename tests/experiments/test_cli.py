@@ -1,0 +1,78 @@
+"""``moma reproduce`` and ``moma report`` end to end through ``moma.cli.main``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from moma.cli import main
+from moma.experiments import get_figure
+
+PAPER_FIGURES = ["offline", "online", "adril-sampling", "lunarlander", "forest", "bounds"]
+
+
+def test_reproduce_runs_resumes_and_reports(tmp_path, capsys):
+    out = tmp_path / "toy"
+    assert main(["reproduce", "toy", "--executor", "inprocess", "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    n = len(get_figure("toy").runs("quick"))
+    lines = text.splitlines()
+    # The plan and its time estimate come first, then the summary, then the report's path.
+    assert lines[0].startswith(f"toy (quick): {n} runs, 0 already complete, {n} to run on 1 worker (inprocess); estimated ")
+    assert f"{n} runs completed, 0 already complete, 0 failed" in text
+    assert lines[-1] == f"report: {out.resolve()}/report/report.md (and {out.resolve()}/report/index.html)"
+    report = (out / "report" / "report.md").read_text()
+    assert "| toy-env | fast | 16 |" in report and "87.5" in report
+    statuses = [json.loads(p.read_text())["state"] for p in out.glob("runs/*/status.json")]
+    assert statuses == ["complete"] * n
+
+    assert main(["reproduce", "toy", "--executor", "inprocess", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert f"{n} runs, {n} already complete, 0 to run" in text and "nothing to do" in text
+
+    (out / "report" / "report.md").unlink()
+    assert main(["report", str(out)]) == 0
+    assert (out / "report" / "report.md").exists() and "report:" in capsys.readouterr().out
+
+
+def test_a_failed_run_makes_reproduce_exit_1_and_lists_it(tmp_path, capsys, monkeypatch):
+    from moma.experiments import RunSpec, registry
+
+    fig = get_figure("toy")
+    broken = registry.FigureSpec(
+        name="toy-broken", title="t", x_axis="n_trajectories", estimate_s=fig.estimate_s,
+        build_runs=lambda scale: [RunSpec("toy", "e", seed=0, overrides={"steps": 20, "fail_at_step": 5})],
+    )
+    monkeypatch.setitem(registry._FIGURES, "toy-broken", broken)
+    code = main(["reproduce", "toy-broken", "--executor", "inprocess", "--out", str(tmp_path), "--no-progress"])
+    assert code == 1
+    text = capsys.readouterr().out
+    assert "1 failed" in text and "toy-e-s0-" in text and "told to fail at step 5" in text
+
+
+@pytest.mark.parametrize("figure", PAPER_FIGURES)
+def test_figures_without_their_algorithms_fail_in_one_line(figure, tmp_path, capsys):
+    from moma.experiments.registry import trainer_available
+
+    if all(trainer_available(t) for t in get_figure(figure).trainers()):
+        pytest.skip(f"the trainers of {figure} are written: nothing to refuse")
+    out = tmp_path / "never"
+    assert main(["reproduce", figure, "--out", str(out)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith(f"moma: error: TrainerNotAvailable: figure '{figure}' needs the trainer")
+    assert " issue " in err[0] and "will add" in err[0]
+    assert not out.exists()  # nothing written
+
+
+def test_help_lists_every_figure_and_option(capsys):
+    with pytest.raises(SystemExit):
+        main(["reproduce", "--help"])
+    text = capsys.readouterr().out
+    for word in PAPER_FIGURES + ["--scale", "--executor", "--ray-address", "--workers", "--out", "--retries"]:
+        assert word in text
+
+
+def test_report_of_a_folder_that_is_not_a_store(tmp_path, capsys):
+    assert main(["report", str(tmp_path)]) == 1
+    assert "is not a results store" in capsys.readouterr().err

@@ -1,0 +1,90 @@
+"""SIGKILL a whole sweep (driver and pool workers) mid-run; the next sweep loses and repeats nothing."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+from rich.console import Console
+
+from moma.experiments import RunSpec, Store, run_sweep
+from moma.experiments.toy import count_starts
+from moma.logging import read_metrics
+
+from .helpers import results, toy_spec
+
+SLOW = {"sleep_per_step": 0.012}  # 60 steps: about 0.8 s a run
+SEEDS = range(6)
+
+_SWEEP = textwrap.dedent(
+    """
+    import sys
+    from moma.experiments import RunSpec, run_sweep
+    specs = [RunSpec.from_dict(d) for d in __import__("json").loads(sys.argv[2])]
+    run_sweep(specs, sys.argv[1], executor="local", workers=2, progress=False)
+    """
+)
+
+
+def _states(store: Store) -> dict[str, str]:
+    return {run_id: store.state(run_id) for run_id in store.run_ids()}
+
+
+def test_kill_mid_sweep_then_resume(tmp_path):
+    specs = [toy_spec(seed=s, **SLOW) for s in SEEDS]
+    store = Store(tmp_path / "store")
+    payload = json.dumps([s.to_dict() for s in specs])
+    proc = subprocess.Popen([sys.executable, "-c", _SWEEP, str(store.root), payload], start_new_session=True)
+    # Kill once two runs are complete and another is running past its first checkpoint.
+    deadline = time.time() + 60
+    try:
+        while time.time() < deadline:
+            states = _states(store)
+            mid_run = [r for r, s in states.items() if s == "running" and (store.run_dir(r) / "checkpoint.pt").exists()]
+            if list(states.values()).count("complete") >= 2 and mid_run:
+                break
+            time.sleep(0.02)
+        else:
+            raise AssertionError(f"the sweep did not get going: {_states(store)}")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the driver, the forkserver and the workers
+        proc.wait()
+
+    after_kill = _states(store)
+    done_before = {r for r, s in after_kill.items() if s == "complete"}
+    cut = {r for r, s in after_kill.items() if s in ("interrupted", "running")}
+    checkpointed = {r for r in cut if (store.run_dir(r) / "checkpoint.pt").exists()}
+    assert len(done_before) >= 2 and checkpointed
+    for run_id in store.run_ids():  # nothing torn: every status and spec parses
+        json.loads((store.run_dir(run_id) / "status.json").read_text())
+        RunSpec.from_dict(json.loads((store.run_dir(run_id) / "spec.json").read_text()))
+    time.sleep(0.2)
+    assert all(store.state(r) == "interrupted" for r in cut)  # dead processes, seen as such
+
+    summary = run_sweep(specs, store.root, "inprocess", progress=False, console=Console(file=io.StringIO()))
+    assert summary.ok and set(summary.skipped) == done_before
+    assert set(summary.completed) == {s.run_id for s in specs} - done_before
+    for spec in specs:
+        st = store.status(spec.run_id)
+        run_dir = store.run_dir(spec.run_id)
+        assert st["state"] == "complete"
+        if spec.run_id in done_before:  # not repeated
+            assert st["starts"] == 1 and count_starts(run_dir) == 1
+        if spec.run_id in cut:  # started again, from its checkpoint where it had one
+            assert st["starts"] == 2 and count_starts(run_dir) == 2
+            assert st["resumed"] == (spec.run_id in checkpointed)
+        steps = [r["step"] for r in read_metrics(run_dir) if "train/loss" in r]
+        assert steps == list(range(10, 61, 10))  # every step logged exactly once
+
+    # And the numbers are those of a sweep that was never interrupted.
+    fast = [toy_spec(seed=s) for s in SEEDS]
+    run_sweep(fast, tmp_path / "ref", "inprocess", progress=False, console=Console(file=io.StringIO()))
+    ours = {s.seed: results(store.root)[s.run_id] for s in specs}
+    ref = {s.seed: results(tmp_path / "ref")[s.run_id] for s in fast}
+    assert ours == ref

@@ -1,0 +1,77 @@
+"""Trainers register by import path; every figure of the paper builds its grid."""
+
+from __future__ import annotations
+
+import pytest
+
+from moma.errors import ConfigError
+from moma.experiments import TrainerNotAvailable, get_figure, register_trainer
+from moma.experiments import registry
+from moma.experiments.registry import check_trainers, trainer_target
+from moma.experiments.toy import train_run
+
+
+@pytest.fixture(autouse=True)
+def _clean_registry(monkeypatch):
+    monkeypatch.setattr(registry, "_TRAINERS", dict(registry._TRAINERS))
+
+
+def test_register_by_path_or_by_top_level_function():
+    register_trainer("mine", "moma.experiments.toy:train_run")
+    assert trainer_target("mine") == "moma.experiments.toy:train_run"
+    register_trainer("mine2", train_run)
+    assert trainer_target("mine2") == "moma.experiments.toy:train_run"
+    check_trainers(["mine", "mine2", "toy"], "test")
+
+
+def test_functions_workers_cannot_import_are_refused():
+    with pytest.raises(ConfigError, match="cannot be imported by a worker"):
+        register_trainer("lam", lambda spec, ctx: {})
+    with pytest.raises(ConfigError, match="module:function"):
+        register_trainer("bad", "moma.experiments.toy.train_run")
+
+
+def test_missing_and_broken_trainers_say_why():
+    register_trainer("later", "moma.not_yet_written:train_run")
+    register_trainer("typo", "moma.experiments.toy:trian_run")
+    with pytest.raises(TrainerNotAvailable, match=r"later \(moma.not_yet_written:train_run\), not written yet"):
+        check_trainers(["later"], "figure 'x'")
+    with pytest.raises(TrainerNotAvailable, match="moma.experiments.toy has no trian_run"):
+        check_trainers(["typo", "toy"], "figure 'x'")
+
+
+# (figure, paper-scale runs): the grids of the paper.
+GRIDS = {
+    "offline": 3 * 2 * 5 * 5,  # algorithms x envs x data sizes x seeds
+    "online": 3 * 2 * 5,
+    "adril-sampling": 2 * 5,
+    "lunarlander": 2 * 5,
+    "forest": 2 * 10,
+    "bounds": 3 * 5 * 5,
+}
+
+
+@pytest.mark.parametrize("name", list(GRIDS))
+def test_paper_figures_build_their_grids(name):
+    fig = get_figure(name)
+    paper, quick = fig.runs("paper"), fig.runs("quick")
+    assert len(paper) == GRIDS[name]
+    assert 0 < len(quick) < len(paper)
+    assert all(fig.estimate_s(s, "paper") >= fig.estimate_s(s, "quick") > 0 for s in quick)
+    lines = {fig.line(s) for s in paper}
+    assert len(lines) >= 2
+    if fig.x_axis in ("n_trajectories", "horizon"):
+        assert all(fig.x_of(s) is not None for s in paper)
+    for env in fig.expert:
+        assert env in {s.env for s in paper}
+    with pytest.raises(ConfigError):
+        fig.runs("huge")
+
+
+def test_offline_paper_grid_matches_the_paper():
+    runs = get_figure("offline").runs("paper")
+    assert sorted({s.n_trajectories for s in runs}) == [5, 10, 15, 20, 25]
+    assert sorted({s.seed for s in runs}) == [0, 1, 2, 3, 4]
+    advil = {s.env: s.overrides["steps"] for s in runs if s.algorithm == "advil"}
+    assert advil == {"HalfCheetahBulletEnv-v0": 50_000, "AntBulletEnv-v0": 100_000}
+    assert all(s.trusted and s.data.endswith(f"{s.env}/demos.npz") for s in runs)
