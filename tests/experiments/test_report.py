@@ -8,8 +8,18 @@ import math
 
 import pytest
 
-from moma.experiments import FigureSpec, RunSpec, Store, build_report, register_figure
+from moma.experiments import FigureSpec, RunSpec, Store, build_report, get_figure, registry
 from moma.io import atomic_write_json
+
+
+@pytest.fixture(autouse=True)
+def _own_figures(monkeypatch):
+    get_figure("toy")  # the built-in figures are registered; the test's own go in a copy
+    monkeypatch.setattr(registry, "_FIGURES", dict(registry._FIGURES))
+
+
+def register_figure(name, figure):
+    registry.register_figure(name, figure)
 
 
 def _complete(store: Store, spec: RunSpec, evals: list[tuple[int, float]], final: dict | None = None):

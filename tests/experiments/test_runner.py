@@ -133,3 +133,23 @@ def test_an_unknown_trainer_is_a_clear_error(store_dir):
     with pytest.raises(ConfigError, match="no trainer named 'nope'"):
         _sweep([RunSpec("nope", "env")], store_dir)
     assert not Store(store_dir).run_ids()
+
+
+def test_the_progress_bar_counts_done_and_failed_runs(store_dir):
+    out = io.StringIO()
+    specs = [toy_spec(seed=0), toy_spec(seed=1, fail_at_step=5)]
+    run_sweep(specs, store_dir, "inprocess", console=Console(file=out, width=120))
+    text = out.getvalue()
+    assert "2/2" in text and "1 done" in text and "1 failed" in text and "ETA" in text
+
+
+def test_a_run_held_by_another_process_is_left_alone(store_dir):
+    import fcntl
+
+    spec = toy_spec()
+    run_dir = Store(store_dir).add(spec)
+    with open(run_dir / ".lock", "a") as handle:  # as another sweep on the same store would
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        summary, _ = _sweep([spec], store_dir)
+    assert summary.busy == [spec.run_id] and not summary.completed and not summary.ok
+    assert status(store_dir, spec.run_id)["state"] == "pending" and count_starts(run_dir) == 0

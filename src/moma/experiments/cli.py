@@ -52,10 +52,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _reproduce(args: argparse.Namespace) -> int:
     from moma.experiments.runner import reproduce_figure
 
-    summary, report = reproduce_figure(
-        args.figure, args.scale, args.executor, args.out, workers=args.workers,
-        ray_address=args.ray_address, retries=args.retries, progress=not args.no_progress,
-    )
+    try:
+        summary, report = reproduce_figure(
+            args.figure, args.scale, args.executor, args.out, workers=args.workers,
+            ray_address=args.ray_address, retries=args.retries, progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        print("stopped: finished runs are kept; run the same command again to resume", file=sys.stderr)
+        raise
     print(summary.describe())
     print(f"report: {report} (and {report.with_name('index.html')})")
     return 0 if summary.ok else 1
