@@ -47,7 +47,7 @@ GRIDS = {
     "adril-sampling": 2 * 5,
     "lunarlander": 2 * 5,
     "forest": 2 * 10,
-    "bounds": 3 * 5 * 5,
+    "bounds": 3 * 6,  # moments x horizons (exact: one seed)
 }
 
 

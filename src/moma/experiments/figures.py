@@ -194,22 +194,18 @@ register_figure("forest", FigureSpec(
 # -- the bounds of Table 1, exactly, on tabular MDPs -------------------------------------------
 
 def _bounds_runs(scale: str) -> list[RunSpec]:
-    horizons = [5, 10, 20, 40, 80] if scale == "paper" else [5, 10, 20]
-    specs = []
-    for moments in ("reward", "off-q", "on-q"):
-        for horizon in horizons:
-            for seed in range(5 if scale == "paper" else 2):
-                specs.append(RunSpec("bounds", "UNICYCLE", seed=seed,
-                                     overrides={"moments": moments, "horizon": horizon}))
-    return specs
+    # Exact computations (LPs), so one seed: more would repeat the same numbers.
+    horizons = [5, 10, 20, 40, 80, 160] if scale == "paper" else [5, 10, 20]
+    return [RunSpec("bounds", "UNICYCLE", seed=0, overrides={"moments": moments, "horizon": horizon})
+            for moments in ("reward", "off-q", "on-q") for horizon in horizons]
 
 
 register_figure("bounds", FigureSpec(
     name="bounds",
     title="Imitation gap against the horizon on UNICYCLE (Table 1)",
-    description="The exact gap of each kind of moment matching, against the horizon T: linear in T "
-                "for reward moments, quadratic for off-policy Q, and quadratic for on-policy Q on "
-                "UNICYCLE, which is not recoverable.",
+    description="The largest gap of a learner that matches each kind of moment to eps, against "
+                "the horizon T (moma.tabular.bounds): linear in T for reward moments, quadratic for "
+                "off-policy Q, and quadratic for on-policy Q on UNICYCLE, which is not recoverable.",
     build_runs=_bounds_runs,
     x_axis="horizon",
     y_label="imitation gap J(π_E) − J(π)",

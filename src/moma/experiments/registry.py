@@ -40,7 +40,7 @@ _PLANNED: dict[str, tuple[str, str]] = {
     "adril": ("moma.algorithms.adril:train_run", "the algorithms issue (online: GAIL, SQIL, AdRIL)"),
     "dagger": ("moma.algorithms.dagger:train_run", "the algorithms issue (interactive: DAgger, DAeQuIL)"),
     "daequil": ("moma.algorithms.daequil:train_run", "the algorithms issue (interactive: DAgger, DAeQuIL)"),
-    "bounds": ("moma.tabular.experiments:train_run", "the tabular issue (exact bounds on UNICYCLE and random MDPs)"),
+    "bounds": ("moma.tabular.bounds:train_run", "the tabular issue (the bounds of Table 1)"),
 }
 _TRAINERS: dict[str, str] = {"toy": "moma.experiments.toy:train_run"}
 _TRAINERS.update({name: target for name, (target, _) in _PLANNED.items()})
@@ -122,12 +122,12 @@ def check_trainers(names: Sequence[str], what: str) -> None:
     problems = {n: p for n in dict.fromkeys(names) if (p := trainer_problem(n))}
     if not problems:
         return
+    missing = {n for n, p in problems.items() if p == "not written yet" or p.endswith(" has no " + _TRAINERS[n].partition(":")[2])}
     if set(problems.values()) == {"not written yet"}:
         details = f" ({', '.join(_TRAINERS[n] for n in problems)}), not written yet"
     else:
         details = ": " + "; ".join(f"{n} ({_TRAINERS[n]}): {p}" for n, p in problems.items())
-    by = sorted({_PLANNED[n][1] for n, p in problems.items()
-                 if p == "not written yet" and n in _PLANNED and _TRAINERS[n] == _PLANNED[n][0]})
+    by = sorted({_PLANNED[n][1] for n in missing if n in _PLANNED and _TRAINERS[n] == _PLANNED[n][0]})
     where = f"; {' and '.join(by)} will add {'it' if len(problems) == 1 else 'them'}" if by else ""
     plural = "s" if len(problems) > 1 else ""
     raise TrainerNotAvailable(f"{what} needs the trainer{plural} {', '.join(problems)}{details}{where}")

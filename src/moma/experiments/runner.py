@@ -18,7 +18,6 @@ import math
 import os
 import socket
 import statistics
-import sys
 import time
 import traceback
 from pathlib import Path
@@ -346,9 +345,9 @@ def run_sweep(
 
 
 def _console():
-    from rich.console import Console
+    from moma.console import console
 
-    return Console(file=sys.stdout, highlight=False)
+    return console
 
 
 @contextlib.contextmanager
