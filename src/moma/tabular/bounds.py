@@ -362,8 +362,9 @@ def format_table(result: BoundsResult) -> str:
                      f"{expect} | {slopes} | {ratio:.3f} | {row.method} | {ok} |")
     Ts = ", ".join(str(T) for T in result.Ts)
     lines.append("")
-    lines.append(f"T in {{{Ts}}}; tolerance {result.tolerance:g} on the slopes; "
-                 f"every gap is under its bound T k eps: "
+    lines.append(f"T in {{{Ts}}}; k = 2B is the payoff scale of each row's class; tolerance "
+                 f"{result.tolerance:g} on the slopes; every worst gap is under its row's bound "
+                 f"(T k eps, Lemma 9's 4 T^2 k eps for E.1): "
                  f"{all(np.all(r.gaps <= r.bounds * (1 + 1e-9) + 1e-12) for r in result.rows)}.")
     return "\n".join(lines)
 
