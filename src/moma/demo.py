@@ -28,8 +28,9 @@ EXPERT_STEPS = 60_000  # enough for PPO with RL Zoo's settings to reach 500 on C
 # returning markdown. A module that does not exist yet is skipped with a note.
 SECTIONS: list[tuple[str, str]] = [
     ("forest navigation", "moma.demo:forest_section"),
-    ("offline imitation", "moma.algorithms.demo:offline_section"),
-    ("interactive imitation", "moma.algorithms.demo:interactive_section"),
+    ("offline imitation", "moma.algorithms.offline_demo:section"),
+    ("online imitation", "moma.algorithms.online_demo:section"),
+    ("interactive imitation", "moma.algorithms.interactive_demo:section"),
     ("the bounds of Table 1", "moma.demo:bounds_section"),
 ]
 

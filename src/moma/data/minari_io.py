@@ -49,7 +49,7 @@ def load_minari(dataset_id: str) -> Dataset:
     return Dataset(trajs, source=f"minari:{dataset_id}", env_id=env_id, meta={"format": "minari"})
 
 
-def export_minari(dataset: Dataset, dataset_id: str, env_id: str | None = None):
+def export_minari(dataset: Dataset, dataset_id: str, env_id: str | None = None, author: str = "moma", author_email: str = "unknown"):
     """Write ``dataset`` as a local Minari dataset named ``dataset_id``; returns it."""
     minari = _minari()
     from minari.data_collector import EpisodeBuffer
@@ -91,6 +91,9 @@ def export_minari(dataset: Dataset, dataset_id: str, env_id: str | None = None):
         dataset_id,
         buffers,
         env=env_id,
+        eval_env=env_id,
+        author=author,
+        author_email=author_email,
         observation_space=observation_space,
         action_space=action_space,
         algorithm_name="moma",

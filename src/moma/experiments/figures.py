@@ -135,7 +135,7 @@ register_figure("online", FigureSpec(
 
 def _adril_sampling_runs(scale: str) -> list[RunSpec]:
     specs = []
-    for sampling in ("balanced", "unbalanced"):
+    for sampling in ("balanced", "standard"):
         overrides = {"sampling": sampling, **(_QUICK["adril"] if scale == "quick" else {})}
         for seed in range(5 if scale == "paper" else 2):
             specs.append(RunSpec("adril", ANT, seed=seed, data=_demos(ANT), n_trajectories=20,
@@ -145,7 +145,7 @@ def _adril_sampling_runs(scale: str) -> list[RunSpec]:
 
 register_figure("adril-sampling", FigureSpec(
     name="adril-sampling",
-    title="AdRIL on Ant: balanced against unbalanced sampling",
+    title="AdRIL on Ant: balanced against standard sampling",
     description="Supplementary Figure 7: sampling expert and learner transitions in equal parts "
                 "can make AdRIL's updates more stable.",
     build_runs=_adril_sampling_runs,

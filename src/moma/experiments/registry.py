@@ -32,15 +32,15 @@ class TrainerNotAvailable(MomaError):
 
 # Where the paper's trainers live, and which part of moma adds each one.
 _PLANNED: dict[str, tuple[str, str]] = {
-    "bc": ("moma.algorithms.bc:train_run", "the algorithms issue (offline: BC, ValueDICE, AdVIL)"),
-    "valuedice": ("moma.algorithms.valuedice:train_run", "the algorithms issue (offline: BC, ValueDICE, AdVIL)"),
-    "advil": ("moma.algorithms.advil:train_run", "the algorithms issue (offline: BC, ValueDICE, AdVIL)"),
-    "gail": ("moma.algorithms.gail:train_run", "the algorithms issue (online: GAIL, SQIL, AdRIL)"),
-    "sqil": ("moma.algorithms.sqil:train_run", "the algorithms issue (online: GAIL, SQIL, AdRIL)"),
-    "adril": ("moma.algorithms.adril:train_run", "the algorithms issue (online: GAIL, SQIL, AdRIL)"),
-    "dagger": ("moma.algorithms.dagger:train_run", "the algorithms issue (interactive: DAgger, DAeQuIL)"),
-    "daequil": ("moma.algorithms.daequil:train_run", "the algorithms issue (interactive: DAgger, DAeQuIL)"),
-    "bounds": ("moma.tabular.bounds:train_run", "the tabular issue (the bounds of Table 1)"),
+    "bc": ("moma.algorithms.bc:train_run", "issue 7 (offline: BC, ValueDICE, AdVIL)"),
+    "valuedice": ("moma.algorithms.valuedice:train_run", "issue 7 (offline: BC, ValueDICE, AdVIL)"),
+    "advil": ("moma.algorithms.advil:train_run", "issue 7 (offline: BC, ValueDICE, AdVIL)"),
+    "gail": ("moma.algorithms.gail:train_run", "issue 5 (online: GAIL, SQIL, AdRIL)"),
+    "sqil": ("moma.algorithms.sqil:train_run", "issue 5 (online: GAIL, SQIL, AdRIL)"),
+    "adril": ("moma.algorithms.adril:train_run", "issue 5 (online: GAIL, SQIL, AdRIL)"),
+    "dagger": ("moma.algorithms.dagger:train_run", "issue 6 (interactive: DAgger, DAeQuIL)"),
+    "daequil": ("moma.algorithms.daequil:train_run", "issue 6 (interactive: DAgger, DAeQuIL)"),
+    "bounds": ("moma.tabular.bounds:train_run", "issue 3 (the bounds of Table 1)"),
 }
 _TRAINERS: dict[str, str] = {"toy": "moma.experiments.toy:train_run"}
 _TRAINERS.update({name: target for name, (target, _) in _PLANNED.items()})
