@@ -15,7 +15,7 @@ from moma.tabular.appendix_e import (
 from moma.tabular import constructions as C
 from moma.tabular.mdp import is_stationary, optimal_policy, q_values, random_mdp, random_policy, value
 from moma.tabular.payoffs import box_class, linear_class
-from tests.tabular.strategies import FAST, mdp_and_policies
+from .strategies import FAST, mdp_and_policies
 
 
 @FAST

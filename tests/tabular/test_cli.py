@@ -31,3 +31,18 @@ def test_every_option_has_help(capsys):
     for opt in ("--T-min", "--T-max", "--num-T", "--eps", "--H", "--tolerance", "--out"):
         assert opt in out
     assert out.count("(default") >= 6
+
+
+def test_bounds_figure_trainer_runs_through_the_experiments_runner(tmp_path):
+    from moma.experiments import RunSpec, Store, run_sweep
+
+    specs = [RunSpec("bounds", "UNICYCLE", seed=0, overrides={"moments": m, "horizon": 20})
+             for m in ("reward", "off-q", "on-q")]
+    run_sweep(specs, tmp_path / "store", executor="inprocess", progress=False, print_plan=False)
+    store = Store(tmp_path / "store")
+    finals = {s.overrides["moments"]: store.record(s.run_id).final for s in specs}
+    # exact numbers: on UNICYCLE off-Q and on-Q lose eps T (T - 1), reward about eps T
+    assert finals["on-q"]["gap"] == pytest.approx(0.001 * 20 * 19, rel=1e-6)
+    assert finals["off-q"]["gap"] == pytest.approx(0.001 * 20 * 19, rel=1e-6)
+    assert finals["reward"]["gap"] < 0.001 * 20 * 1.01
+    assert all(f["gap"] <= f["bound"] + 1e-12 for f in finals.values())

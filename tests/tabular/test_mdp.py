@@ -16,7 +16,7 @@ from moma.tabular.mdp import (
     value,
     value_from_occupancy,
 )
-from tests.tabular.strategies import FAST, mdp_and_policies
+from .strategies import FAST, mdp_and_policies
 
 
 def _valid():

@@ -19,7 +19,7 @@ from moma.tabular.payoffs import (
     recoverability,
     sup_payoff,
 )
-from tests.tabular.strategies import FAST, mdp_and_policies
+from .strategies import FAST, mdp_and_policies
 
 
 @FAST

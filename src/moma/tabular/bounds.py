@@ -23,6 +23,7 @@ in T are fitted and printed beside Table 1. Everything is computed, nothing is t
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 from dataclasses import dataclass, field
 
@@ -469,3 +470,53 @@ def demo_section(out_dir: pathlib.Path, quick: bool = True) -> str:
         f"(largest sup U / bound = {max(c.sup_u / c.bound for c in checks):.3f}).",
         "",
     ])
+
+
+# ---------------------------------------------------------------------------------------------
+# The "bounds" trainer of moma.experiments (registered there as moma.tabular.bounds:train_run)
+#
+# A run's spec names a construction as its environment ("UNICYCLE", "one-state", "off-Q trap" or
+# "recoverable") and overrides ``moments`` ("reward", "off-q", "on-q"), ``horizon`` and ``eps``.
+# The answer is exact (the LP or the off-Q search above), so the seed changes nothing.
+
+_MOMENTS = {"reward": 1, "off-q": 2, "on-q": 3}
+
+
+@dataclasses.dataclass(frozen=True)
+class BoundsRunConfig:
+    moments: str = "reward"
+    """Which payoff: "reward" (U_1), "off-q" (U_2) or "on-q" (U_3)."""
+    horizon: int = 20
+    """The horizon T of the construction."""
+    eps: float = 0.001
+    """Equilibrium accuracy: learners with sup_f U_j <= k eps (NOTES.md's Psi{eps})."""
+    H: int = 2
+    """Recovery length, for the "recoverable" construction."""
+
+
+def _construction(env: str, T: int, H: int) -> C.Construction:
+    builders = {
+        "UNICYCLE": C.unicycle,
+        "one-state": C.reward_gap_mdp,
+        "off-Q trap": C.off_q_trap,
+        "recoverable": lambda T: C.recoverable_mdp(T, H),
+    }
+    if env not in builders:
+        raise ConfigError(f"env {env!r} is not a tabular construction; known: {', '.join(builders)}")
+    return builders[env](T)
+
+
+def train_run(spec, ctx) -> dict[str, float]:
+    cfg = ctx.config(BoundsRunConfig())
+    if cfg.moments not in _MOMENTS:
+        raise ConfigError(f"moments = {cfg.moments!r}, expected one of {', '.join(_MOMENTS)}")
+    j = _MOMENTS[cfg.moments]
+    con = _construction(spec.env, int(cfg.horizon), int(cfg.H))
+    cls = bounds_class(j, con)
+    k = payoff_scale(cls)
+    worst = worst_gap(j, con.mdp, con.expert, k * cfg.eps, cls)
+    # the worst learner's exact return is the run's one "evaluation"
+    ctx.record_eval(0, [value(con.mdp, worst.policy)])
+    ctx.save_policy({"policy": worst.policy, "method": worst.method})
+    return {"gap": worst.gap, "bound": con.mdp.T * k * cfg.eps, "sup_u": worst.sup_u,
+            "expert_return": value(con.mdp, con.expert)}
