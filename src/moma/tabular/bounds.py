@@ -380,9 +380,12 @@ def plot(result: BoundsResult, path: pathlib.Path) -> pathlib.Path:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 5))
+    markers = "osD^v<>p"
     for i, row in enumerate(result.rows):
         colour = f"C{i}"
-        ax.loglog(result.Ts, row.gaps[0], "o-", color=colour,
+        # rows that coincide (same worst learner) stay visible: shrinking markers, thinning lines
+        ax.loglog(result.Ts, row.gaps[0], marker=markers[i % len(markers)], color=colour,
+                  markersize=9 - i, linewidth=2.5 - 0.25 * i, markerfacecolor="none",
                   label=f"{row.label} (slope {row.slopes[0]:.2f})")
         ax.loglog(result.Ts, row.bounds[0], "--", color=colour, alpha=0.5)
     ax.set_xlabel("horizon T")
