@@ -26,13 +26,13 @@ EXPERT_STEPS = 60_000  # enough for PPO with RL Zoo's settings to reach 500 on C
 
 # Sections that the other parts of moma add: "module:function", each called with the context and
 # returning markdown. A module that does not exist yet is skipped with a note.
-SECTIONS: list[tuple[str, str]] = [
-    ("forest navigation", "moma.demo:forest_section"),
-    ("offline imitation", "moma.algorithms.offline_demo:section"),
-    ("online imitation", "moma.algorithms.online_demo:section"),
-    ("interactive imitation", "moma.algorithms.interactive_demo:section"),
-    ("the bounds of Table 1", "moma.demo:bounds_section"),
-]
+SECTIONS: dict[str, tuple[str, str]] = {
+    "forest": ("forest navigation", "moma.demo:forest_section"),
+    "offline": ("offline imitation", "moma.algorithms.offline_demo:section"),
+    "online": ("online imitation", "moma.algorithms.online_demo:section"),
+    "interactive": ("interactive imitation", "moma.algorithms.interactive_demo:section"),
+    "bounds": ("the bounds of Table 1", "moma.demo:bounds_section"),
+}
 
 
 @dataclass
@@ -58,25 +58,44 @@ def register(sub) -> None:
     p.add_argument("--retrain", action="store_true", help="train the expert again instead of reusing the cached one")
     p.add_argument("--expert-dir", type=Path, default=None, help="where the demo expert is cached (default: moma's cache)")
     p.add_argument("--full", action="store_true", help="larger budgets for the algorithm sections")
+    p.add_argument(
+        "--sections",
+        default=",".join(SECTIONS),
+        help=f"comma-separated sections to run after the core steps (default: all of {','.join(SECTIONS)})",
+    )
     p.set_defaults(func=_run)
 
 
 def _run(args) -> int:
-    report = run_demo(args.out, seed=args.seed, retrain=args.retrain, expert_dir=args.expert_dir, quick=not args.full)
+    sections = [name.strip() for name in args.sections.split(",") if name.strip()]
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown:
+        from moma.errors import ConfigError
+
+        raise ConfigError(f"--sections: unknown {', '.join(unknown)}; expected some of {', '.join(SECTIONS)}")
+    report = run_demo(
+        args.out, seed=args.seed, retrain=args.retrain, expert_dir=args.expert_dir, quick=not args.full, sections=sections
+    )
     from moma.console import console
 
     console.print(f"\n[bold green]demo finished[/]: report at {report}")
     return 0
 
 
-def run_demo(out: Path, seed: int = 0, retrain: bool = False, expert_dir: Path | None = None, quick: bool = True) -> Path:
+def run_demo(
+    out: Path,
+    seed: int = 0,
+    retrain: bool = False,
+    expert_dir: Path | None = None,
+    quick: bool = True,
+    sections: list[str] | None = None,
+) -> Path:
     from moma.console import console, progress_bar
     from moma.data import load_demos, save_demos
     from moma.evaluation import evaluate
     from moma.experts import collect_demos, load_expert
     from moma.experts.train import train_expert
     from moma.paths import cache_dir
-    from moma.rollout import as_action_fn  # noqa: F401  (documents the actor protocol used below)
 
     start = time.time()
     out = Path(out)
@@ -135,7 +154,8 @@ def run_demo(out: Path, seed: int = 0, retrain: bool = False, expert_dir: Path |
     md.append("\n![evaluation](evaluation.png)\n")
 
     # 4. the other parts' sections ---------------------------------------------------------------
-    for title, target in SECTIONS:
+    for name in SECTIONS if sections is None else sections:
+        title, target = SECTIONS[name]
         console.rule(title)
         fn = _resolve(target)
         if fn is None:

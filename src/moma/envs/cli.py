@@ -16,8 +16,10 @@ def _run(args) -> int:
     from moma.envs.registry import paper_expert_path
 
     table = Table(title="moma environments")
-    for col in ("id", "description", "expert J (paper)", "expert preset", "paper expert here"):
-        table.add_column(col)
+    table.add_column("id", no_wrap=True)
+    table.add_column("description")
+    for col in ("expert J", "preset", "paper expert"):
+        table.add_column(col, no_wrap=True)
     for info in ENVS.values():
         path = paper_expert_path(info.env_id)
         table.add_row(
