@@ -23,10 +23,10 @@ demo: venv
 	$(BIN)/moma demo
 
 test: venv
-	$(BIN)/python -m pytest -m "not slow" -q
+	$(BIN)/python -m pytest -m "not slow" -q -rs
 
 test-slow: venv
-	$(BIN)/python -m pytest -m slow -q
+	$(BIN)/python -m pytest -m slow -q -rs
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info
