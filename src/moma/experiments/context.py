@@ -131,13 +131,34 @@ class RunContext:
         return point
 
     def save_policy(self, obj: Any) -> Path:
-        """Save the final policy (a state dict, a module, anything ``torch.save`` takes) atomically."""
+        """Save the final policy atomically, in the form that loads back with one call.
+
+        A ``MomaPolicy`` becomes ``policy.zip`` (``moma.policies.load_policy``), a Stable-Baselines3
+        model its own ``policy.zip`` (``moma.experts.load_expert``); anything else that
+        ``torch.save`` takes becomes ``policy.pt``."""
         import torch
 
+        from moma.policies import MomaPolicy
+
+        if isinstance(obj, MomaPolicy):
+            return obj.save(self.run_dir / S.POLICY_ZIP)
+        if _is_sb3_model(obj):
+            tmp = self.run_dir / f".{S.POLICY_ZIP}.tmp.zip"
+            obj.save(tmp)
+            os.replace(tmp, self.run_dir / S.POLICY_ZIP)
+            return self.run_dir / S.POLICY_ZIP
         buffer = io.BytesIO()
         torch.save(obj, buffer)
         atomic_write_bytes(self.policy_path, buffer.getvalue())
         return self.policy_path
+
+
+def _is_sb3_model(obj: Any) -> bool:
+    try:
+        from stable_baselines3.common.base_class import BaseAlgorithm
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(obj, BaseAlgorithm)
 
 
 def load_checkpoint_file(path: Path) -> dict[str, Any] | None:

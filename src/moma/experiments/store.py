@@ -13,7 +13,7 @@ Layout of a store folder::
         events.out.tfevents.* TensorBoard (``tensorboard --logdir STORE``)
         evals.jsonl           evaluation points: step, returns, mean, std, se, n
         checkpoint.pt         the trainer's last checkpoint (atomic)
-        policy.pt             the final policy (atomic)
+        policy.zip | .pt      the final policy (atomic): a MomaPolicy or SB3 zip, else torch.save
         final.json            the trainer's final metrics (atomic, written before "complete")
         log.txt               the run's log: starts, resumes, output, traceback
       report/                 report.md, index.html and the plots (moma report STORE)
@@ -49,6 +49,7 @@ FINAL = "final.json"
 EVALS = "evals.jsonl"
 CHECKPOINT = "checkpoint.pt"
 POLICY = "policy.pt"
+POLICY_ZIP = "policy.zip"  # a MomaPolicy (load_policy) or an SB3 model (load_expert)
 LOG = "log.txt"
 SWEEPS = "sweeps.json"
 
