@@ -1,0 +1,199 @@
+"""AdVIL: adversarial value-moment imitation, offline (supplementary B.1, equation 4; Table 11).
+
+A deterministic policy pi(s) and a critic f(s, a) play the game of equation (4) on the expert's
+(s, a) pairs alone:
+
+    gap(pi, f) = E_{s ~ D_E}[f(s, pi(s))] - E_{(s, a) ~ D_E}[f(s, a)]
+
+The critic maximises the gap with a gradient penalty on interpolates between (s, a) and
+(s, pi(s)) (target norm 0.4, weight 10); the policy minimises it plus 0.2 x MSE to the expert
+action and an orthogonal regulariser (1e-4). Each update is one policy step then one critic step
+on the same minibatch (the critic sees the updated policy), as the released code does. Discrete
+actions go through a softmax policy (its probabilities are the action fed to f).
+
+The supplementary warns that AdVIL collapses when trained too long; ``early_stop`` turns on the
+collapse detector (``moma.algorithms.collapse``), which watches the policy loss and keeps the
+last healthy policy, with no environment needed.
+
+Usage::
+
+    moma train advil --env HalfCheetahBulletEnv-v0 --demos demos.npz --trusted --n-trajs 5 --seed 0
+
+or ``train(cfg, data, seeds)`` for several seeds stacked in one process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import torch
+
+from moma.algorithms import offline as O
+from moma.algorithms.offline import field
+from moma.game.offline import advil_f_loss, advil_pi_loss
+from moma.game.penalties import gradient_norm_penalty, orthogonal_penalty
+
+NAME = "advil"
+
+
+@dataclass(frozen=True)
+class Config:
+    """AdVIL's hyperparameters; defaults are Table 11 and the released code."""
+
+    steps: int = field(50_000, "gradient steps (C.3: 50k for HalfCheetah, 100k for Ant)")
+    batch_size: int = field(1024, "minibatch of expert (s, a) pairs (Table 11)")
+    lr_pi: float = field(8e-6, "policy learning rate eta_pi (Table 11)")
+    lr_f: float = field(8e-4, "critic learning rate eta_f (Table 11)")
+    grad_target: float = field(0.4, "target norm of the critic's gradient on interpolates (Table 11)")
+    gp_weight: float = field(10.0, "weight of the critic's gradient penalty (Table 11)")
+    ortho_weight: float = field(1e-4, "policy orthogonal regularisation (Table 11)")
+    mse_weight: float = field(0.2, "policy MSE regularisation towards the expert action (Table 11)")
+    max_grad_norm: float = field(40.0, "gradient-norm clipping of both players (Table 11); 0: none")
+    clip_after: float = field(0.1, "clip only after this fraction of training (the released code)")
+    normalize_obs: bool = field(True, "normalise states with the expert data (Table 11)")
+    normalize_eps: float = field(1e-3, "added to the expert std when normalising (released code)")
+    hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions (C.3: as the baselines)")
+    hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions (released code)")
+    squash: str = field("none", "policy output: 'none' (released code: raw, clipped at the env) or 'tanh'")
+    init: str = field("orthogonal", "weight init of both networks: 'orthogonal' (released code) or 'torch'")
+    ortho_gram: str = field("columns", "orthogonal regulariser on W^T W ('columns', released code) or W W^T ('rows')")
+    early_stop: bool = field(False, "stop when the collapse detector fires and keep its chosen policy")
+    collapse_threshold: float = field(8.0, "collapse detector: a spike moves more than this many robust sigmas")
+    collapse_spikes: int = field(2, "collapse detector: spikes within its window that make a collapse")
+    collapse_window: int = field(10, "collapse detector: window, in logged points")
+    collapse_warmup: int = field(20, "collapse detector: logged points ignored at the start")
+    log_every: int = field(250, "log chunk-mean metrics every this many updates")
+    eval_every: int = field(0, "evaluate every this many updates (0: only at the end)")
+    eval_episodes: int = field(10, "episodes per evaluation (the paper: 10)")
+    eval_seed: int = field(1_000_000, "seed of the first evaluation episode")
+    checkpoint_every: int = field(5_000, "checkpoint every this many updates (for resume)")
+    progress: bool = field(True, "draw a progress bar")
+
+
+class AdVIL:
+    """S stacked AdVIL learners (one per seed) on one dataset."""
+
+    def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
+        if cfg.squash not in ("none", "tanh"):
+            raise O.ConfigError(f"AdVIL squash must be 'none' or 'tanh', got {cfg.squash!r}")
+        self.cfg, self.data, self.seeds = cfg, data, list(seeds)
+        hidden = cfg.hidden_discrete if data.discrete else cfg.hidden
+        self.hidden = tuple(hidden)
+        init_gens = [O.generator(s) for s in self.seeds]
+        self.pi = O.StackedMLP((data.obs_dim, *hidden, data.act_dim), init_gens, init=cfg.init)
+        self.f = O.StackedMLP((data.obs_dim + data.act_dim, *hidden, 1), init_gens, init=cfg.init)
+        self.pi_params, self.f_params = self.pi.parameters(), self.f.parameters()
+        self.opt_pi = O.make_adam(self.pi_params, cfg.lr_pi)
+        self.opt_f = O.make_adam(self.f_params, cfg.lr_f)
+        self.random = O.StackedRandomness(self.seeds)
+        self.expert_actions = O.one_hot(data.acts, data.n_actions) if data.discrete else data.acts
+        self.steps = cfg.steps
+
+    # -- randomness ----------------------------------------------------------------------------
+    def draw_chunk(self, chunk: int) -> dict[str, torch.Tensor]:
+        b = self.cfg.batch_size
+        return self.random.draw(chunk, self.data.n, b, lambda g, c: {"eps": torch.rand(c, b, 1, generator=g)})
+
+    # -- one update ----------------------------------------------------------------------------
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        out = self.pi(obs)
+        if self.data.discrete:
+            return torch.softmax(out, -1)
+        return torch.tanh(out) if self.cfg.squash == "tanh" else out
+
+    def update(self, step: int, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        cfg = self.cfg
+        idx = batch["idx"]
+        obs = O.gather(self.data.obs, idx)  # (S, B, d)
+        acts = O.gather(self.expert_actions, idx)  # (S, B, k)
+        clip = cfg.max_grad_norm > 0 and step / self.steps > cfg.clip_after
+
+        # policy step: minimise the gap (its learner term) + MSE + orthogonal regulariser
+        pi_acts = self.act(obs)
+        f_learner = self.f(torch.cat([obs, pi_acts], -1)).squeeze(-1)
+        ortho, _ = orthogonal_penalty(self.pi.weights, cfg.ortho_weight, gram=cfg.ortho_gram)
+        pi_loss, m_pi = advil_pi_loss(f_learner, pi_acts, acts, cfg.mse_weight, ortho)
+        # Gradients for pi alone: autograd then skips the critic's weight gradients.
+        O.set_grads(self.pi_params, torch.autograd.grad(pi_loss.sum(), self.pi_params))
+        if clip:
+            O.clip_grad_norm_stacked(self.pi_params, cfg.max_grad_norm)
+        self.opt_pi.step()
+
+        # critic step: maximise the gap against the updated policy, with the gradient penalty
+        with torch.no_grad():
+            learner_sa = torch.cat([obs, self.act(obs)], -1)
+        expert_sa = torch.cat([obs, acts], -1)
+        n = obs.shape[1]
+        values = self.f(torch.cat([learner_sa, expert_sa], 1)).squeeze(-1)  # one pass for both
+        eps = batch["eps"]
+        interpolates = eps * expert_sa + (1 - eps) * learner_sa
+        gp, m_gp = gradient_norm_penalty(self.f.input_gradient(interpolates), cfg.grad_target, cfg.gp_weight)
+        f_loss, m_f = advil_f_loss(values[:, :n], values[:, n:], gp)
+        O.set_grads(self.f_params, torch.autograd.grad(f_loss.sum(), self.f_params))
+        if clip:
+            O.clip_grad_norm_stacked(self.f_params, cfg.max_grad_norm)
+        self.opt_f.step()
+        return {"pi_loss": m_pi["pi_loss"], "mse": m_pi["mse"], "f_loss": m_f["f_loss"], "gap": m_f["gap"],
+                "f_expert": m_f["f_expert"], "f_learner": m_f["f_learner"], "grad_norm": m_gp["grad_norm"],
+                "gradient_penalty": m_gp["gradient_penalty"]}
+
+    # -- the detector, policies, state -----------------------------------------------------------
+    def make_detector(self):
+        from moma.algorithms.collapse import CollapseConfig, CollapseDetector
+
+        c = self.cfg
+        return CollapseDetector(CollapseConfig(warmup=c.collapse_warmup, threshold=c.collapse_threshold,
+                                               n_spikes=c.collapse_spikes, window=c.collapse_window))
+
+    def policy(self, k: int = 0):
+        from moma.policies import MomaPolicy
+
+        d = self.data
+        policy = MomaPolicy(d.observation_space, d.action_space, hidden=self.hidden, activation="relu",
+                            squash=self.cfg.squash, obs_normalizer=d.normalizer, rescale_actions=d.scaler is not None,
+                            meta={"algorithm": NAME, "seed": self.seeds[k]})
+        self.pi.copy_to(k, policy.net)
+        policy.eval()
+        return policy
+
+    def policy_state(self, k: int) -> dict[str, Any]:
+        return {"weights": [w[k].detach().clone() for w in self.pi.weights],
+                "biases": [b[k].detach().clone() for b in self.pi.biases]}
+
+    def load_policy_state(self, k: int, state: dict[str, Any]) -> None:
+        with torch.no_grad():
+            for w, s in zip(self.pi.weights, state["weights"]):
+                w[k].copy_(s)
+            for b, s in zip(self.pi.biases, state["biases"]):
+                b[k].copy_(s)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"pi": self.pi.state_dict(), "f": self.f.state_dict(), "opt_pi": self.opt_pi.state_dict(),
+                "opt_f": self.opt_f.state_dict(), "random": self.random.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.pi.load_state_dict(state["pi"])
+        self.f.load_state_dict(state["f"])
+        self.opt_pi.load_state_dict(state["opt_pi"])
+        self.opt_f.load_state_dict(state["opt_f"])
+        self.random.load_state_dict(state["random"])
+
+
+def train(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> AdVIL:
+    """Train len(seeds) AdVIL learners stacked in this process; returns the learner
+    (``learner.policy(k)`` is seed k's policy)."""
+    learner = AdVIL(cfg, data, seeds)
+    O.fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=NAME)
+    return learner
+
+
+def train_run(spec, ctx) -> dict[str, float]:
+    """The experiment runner's entry point (``moma.experiments``): one seed, ``spec.seed``."""
+    cfg = ctx.config(Config())
+    return O.run_with_context(AdVIL, cfg, spec, ctx)
+
+
+def register_cli(subparsers) -> None:
+    O.add_offline_parser(subparsers, NAME, Config, __doc__.split("\n\n")[0], train_run)
+LEARNER = AdVIL

@@ -1,0 +1,140 @@
+"""Behavioural cloning (Tables 6 and 7): supervised learning of the expert's actions.
+
+Continuous actions: an MLP 256x256 ReLU regressing the expert action in [-1, 1] units with MSE
+(``loss="mse"``), or a Gaussian with a state-independent log-std trained by log-likelihood
+(``loss="gaussian"``, what imitation's BC on SB3's policy does). Discrete actions: 64x64 and
+cross-entropy. No entropy or L2 term (Table 7); 100k gradient steps (Table 6) at batch 32.
+
+Usage::
+
+    moma train bc --env HalfCheetahBulletEnv-v0 --demos demos.npz --trusted --n-trajs 25
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import torch
+
+from moma.algorithms import offline as O
+from moma.algorithms.offline import field
+from moma.game.offline import bc_cross_entropy, bc_gaussian_nll, bc_mse_loss
+
+NAME = "bc"
+
+
+@dataclass(frozen=True)
+class Config:
+    """Behavioural cloning's hyperparameters (Tables 6 and 7; imitation's BC defaults otherwise)."""
+
+    steps: int = field(100_000, "gradient steps (Table 6: 100k)")
+    batch_size: int = field(32, "minibatch size (imitation's BC default)")
+    lr: float = field(1e-3, "Adam learning rate (imitation's BC default)")
+    loss: str = field("mse", "continuous actions: 'mse' or 'gaussian' (log-likelihood)")
+    entropy_weight: float = field(0.0, "entropy bonus of the Gaussian loss (Table 7: 0)")
+    l2_weight: float = field(0.0, "L2 weight penalty (Table 7: 0)")
+    hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions")
+    hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions")
+    init: str = field("torch", "weight init: 'torch' (nn.Linear's) or 'orthogonal'")
+    normalize_obs: bool = field(True, "normalise states with the expert data")
+    normalize_eps: float = field(1e-3, "added to the expert std when normalising")
+    log_every: int = field(500, "log chunk-mean metrics every this many updates")
+    eval_every: int = field(0, "evaluate every this many updates (0: only at the end)")
+    eval_episodes: int = field(10, "episodes per evaluation (the paper: 10)")
+    eval_seed: int = field(1_000_000, "seed of the first evaluation episode")
+    checkpoint_every: int = field(10_000, "checkpoint every this many updates (for resume)")
+    progress: bool = field(True, "draw a progress bar")
+
+
+class BC:
+    """S stacked behavioural-cloning learners (one per seed) on one dataset."""
+
+    def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
+        if cfg.loss not in ("mse", "gaussian"):
+            raise O.ConfigError(f"BC loss must be 'mse' or 'gaussian', got {cfg.loss!r}")
+        self.cfg, self.data, self.seeds = cfg, data, list(seeds)
+        self.hidden = tuple(cfg.hidden_discrete if data.discrete else cfg.hidden)
+        self.gaussian = cfg.loss == "gaussian" and not data.discrete
+        self.pi = O.StackedMLP((data.obs_dim, *self.hidden, data.act_dim), [O.generator(s) for s in self.seeds], init=cfg.init)
+        self.params = self.pi.parameters()
+        if self.gaussian:
+            self.log_std = torch.zeros(len(self.seeds), data.act_dim, requires_grad=True)
+            self.params.append(self.log_std)
+        self.opt = O.make_adam(self.params, cfg.lr)
+        self.random = O.StackedRandomness(self.seeds)
+
+    def draw_chunk(self, chunk: int) -> dict[str, torch.Tensor]:
+        return self.random.draw(chunk, self.data.n, self.cfg.batch_size)
+
+    def update(self, step: int, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        cfg = self.cfg
+        idx = batch["idx"]
+        obs, acts = O.gather(self.data.obs, idx), O.gather(self.data.acts, idx)
+        out = self.pi(obs)
+        if self.data.discrete:
+            loss, metrics = bc_cross_entropy(out, acts)
+        elif self.gaussian:
+            loss, metrics = bc_gaussian_nll(out, self.log_std, acts)
+            if cfg.entropy_weight:
+                # the Gaussian's entropy is sum(log_std) + const per state
+                loss = loss - cfg.entropy_weight * self.log_std.sum(-1)
+        else:
+            loss, metrics = bc_mse_loss(out, acts)
+        if cfg.l2_weight:
+            loss = loss + cfg.l2_weight * sum((w**2).sum(dim=(1, 2)) for w in self.pi.weights)
+        O.set_grads(self.params, torch.autograd.grad(loss.sum(), self.params))
+        self.opt.step()
+        return {"loss": loss.detach(), **metrics}
+
+    def policy(self, k: int = 0):
+        from moma.policies import MomaPolicy
+
+        d = self.data
+        head = "gaussian" if self.gaussian else None
+        policy = MomaPolicy(d.observation_space, d.action_space, hidden=self.hidden, activation="relu", head=head,
+                            squash="none", obs_normalizer=d.normalizer, rescale_actions=d.scaler is not None,
+                            meta={"algorithm": NAME, "seed": self.seeds[k]})
+        self.pi.copy_to(k, policy.net)
+        if self.gaussian:
+            with torch.no_grad():
+                policy.log_std.copy_(self.log_std[k])
+        policy.eval()
+        return policy
+
+    def policy_state(self, k: int) -> dict[str, Any]:
+        return {"weights": [w[k].detach().clone() for w in self.pi.weights],
+                "biases": [b[k].detach().clone() for b in self.pi.biases],
+                "log_std": None if not self.gaussian else self.log_std[k].detach().clone()}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"pi": self.pi.state_dict(), "log_std": self.log_std.detach().clone() if self.gaussian else None,
+                "opt": self.opt.state_dict(), "random": self.random.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.pi.load_state_dict(state["pi"])
+        if self.gaussian:
+            with torch.no_grad():
+                self.log_std.copy_(state["log_std"])
+        self.opt.load_state_dict(state["opt"])
+        self.random.load_state_dict(state["random"])
+
+
+LEARNER = BC
+
+
+def train(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> BC:
+    """Train len(seeds) BC learners stacked in this process; ``learner.policy(k)`` is seed k's."""
+    learner = BC(cfg, data, seeds)
+    O.fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=NAME)
+    return learner
+
+
+def train_run(spec, ctx) -> dict[str, float]:
+    """The experiment runner's entry point (``moma.experiments``): one seed, ``spec.seed``."""
+    cfg = ctx.config(Config())
+    return O.run_with_context(BC, cfg, spec, ctx)
+
+
+def register_cli(subparsers) -> None:
+    O.add_offline_parser(subparsers, NAME, Config, __doc__.split("\n\n")[0], train_run)

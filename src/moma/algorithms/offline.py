@@ -1,0 +1,534 @@
+"""What the offline learners (BC, AdVIL, ValueDICE) share: data on tensors, stacked networks,
+per-network optimisation, and one trainer loop.
+
+Speed comes from overhead, not arithmetic, for MLPs this small on a CPU, so:
+
+- the demonstrations become tensors once (normalised states, actions in [-1, 1]); minibatch
+  indices for a whole chunk of updates are drawn at once from seeded ``torch.Generator`` s and
+  rows are gathered by ``index_select`` (never per-sample Python, never a DataLoader);
+- S networks of one algorithm (S seeds, or S data subsets of one size) are trained in one
+  process as *stacked* tensors: each weight is (S, out, in) and every layer is one batched
+  matrix product (``torch.baddbmm``), so 5 seeds cost far less than 5 runs. Seed k draws its
+  initial weights and its minibatches from its own generators, exactly as a run of that seed
+  alone does, so the stacked results equal separate runs (tests/algorithms/test_offline.py);
+- losses are summed over the S networks (their gradients do not mix), Adam is elementwise
+  (``foreach``), and gradient-norm clipping is per network;
+- metrics stay tensors and are synchronised once per chunk of ``log_every`` updates.
+
+``fit(learner, ...)`` runs any learner that provides ``draw(generator, chunk)`` (its randomness
+for ``chunk`` updates), ``update(step, batch)`` (one update of all S networks, returning a dict
+of (S,) metric tensors), ``policy(k)`` (a ``MomaPolicy`` for network k), ``state_dict()`` and
+``load_state_dict()``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from moma.data import ActionScaler, Dataset, Normalizer, load_demos
+from moma.errors import ConfigError, DataError
+
+log = logging.getLogger(__name__)
+
+
+def field(default: Any, help: str, **kwargs: Any) -> Any:
+    """A Config field whose ``help`` becomes its CLI help (``moma train ALGO --help``)."""
+    if isinstance(default, (list, dict, set)):
+        raise TypeError("use tuples for sequence defaults")
+    return dataclasses.field(default=default, metadata={"help": help, **kwargs})
+
+
+# -- data ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class OfflineData:
+    """Demonstrations as tensors, ready for offline learners.
+
+    obs: (N, d) float32 normalised states; acts: (N, k) float32 in [-1, 1], or (N,) int64 for
+    discrete actions; normalizer and scaler: how the policy maps env observations and actions.
+    ``dataset`` is the trajectories it came from (for transitions and initial states).
+    """
+
+    dataset: Dataset
+    env_id: str
+    obs: torch.Tensor
+    acts: torch.Tensor
+    normalizer: Normalizer | None
+    scaler: ActionScaler | None
+    discrete: bool
+    n_actions: int
+    observation_space: Any
+    action_space: Any
+
+    @property
+    def n(self) -> int:
+        return len(self.obs)
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.obs.shape[1])
+
+    @property
+    def act_dim(self) -> int:
+        """Width of an action as the networks see it (one-hot width for discrete actions)."""
+        return self.n_actions if self.discrete else int(self.acts.shape[1])
+
+    def unit_actions(self, acts: np.ndarray) -> np.ndarray:
+        if self.discrete:
+            return np.asarray(acts).astype(np.int64).reshape(len(acts))
+        acts = np.asarray(acts, dtype=np.float64).reshape(len(acts), -1)
+        return (self.scaler.to_unit(acts) if self.scaler is not None else acts).astype(np.float32)
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64).reshape(len(obs), -1)
+        return (self.normalizer(obs) if self.normalizer is not None else obs).astype(np.float32)
+
+
+def prepare_data(
+    dataset: Dataset,
+    env_id: str,
+    normalize_obs: bool = True,
+    normalize_eps: float = 1e-3,
+    rescale_actions: bool = True,
+) -> OfflineData:
+    """Tensors for learning from ``dataset`` on ``env_id``: states normalised with the expert
+    data (mean, std + ``normalize_eps``: the released codes use 1e-3), actions rescaled to
+    [-1, 1] (Table 11). Checks the data against the environment's spaces."""
+    import gymnasium as gym
+
+    from moma.envs import make_env
+
+    env = make_env(env_id)
+    try:
+        observation_space, action_space = env.observation_space, env.action_space
+    finally:
+        env.close()
+    dataset.check_spaces(observation_space, action_space)
+    discrete = isinstance(action_space, gym.spaces.Discrete)
+    obs, acts = dataset.pairs()
+    normalizer = None
+    if normalize_obs:
+        full = dataset.obs_normalizer(eps=normalize_eps)
+        normalizer = Normalizer(full.mean.reshape(-1), full.std.reshape(-1), eps=normalize_eps)
+    scaler = None
+    if not discrete and rescale_actions and np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all():
+        scaler = ActionScaler.from_space(action_space)
+    data = OfflineData(
+        dataset=dataset, env_id=env_id, obs=torch.empty(0), acts=torch.empty(0), normalizer=normalizer,
+        scaler=scaler, discrete=discrete, n_actions=int(action_space.n) if discrete else 0,
+        observation_space=observation_space, action_space=action_space,
+    )
+    data.obs = torch.as_tensor(data.normalize(obs))
+    data.acts = torch.as_tensor(data.unit_actions(acts))
+    return data
+
+
+def load_data(
+    path: str | Path,
+    env_id: str,
+    n_trajectories: int | None = None,
+    trusted: bool = False,
+    normalize_obs: bool = True,
+    normalize_eps: float = 1e-3,
+) -> OfflineData:
+    """Load demonstrations (moma's format, or the paper's with ``trusted``), keep the first
+    ``n_trajectories`` (the paper's data-size sweeps) and prepare them."""
+    if path is None:
+        raise ConfigError("offline learners need demonstrations: give --demos FILE (spec.data)")
+    dataset = load_demos(path, trusted=trusted, env_id=env_id)
+    if n_trajectories is not None:
+        dataset = dataset.first(int(n_trajectories))
+    return prepare_data(dataset, env_id, normalize_obs=normalize_obs, normalize_eps=normalize_eps)
+
+
+def one_hot(acts: torch.Tensor, n: int) -> torch.Tensor:
+    return torch.nn.functional.one_hot(acts, n).to(torch.float32)
+
+
+# -- stacked networks ----------------------------------------------------------------------------
+
+
+def generator(seed: int) -> torch.Generator:
+    g = torch.Generator()
+    g.manual_seed(int(seed))
+    return g
+
+
+class StackedMLP:
+    """S independent MLPs as stacked tensors: weights (S, out, in), biases (S, out).
+
+    ``sizes`` = (in, hidden..., out). ``init``: "orthogonal" (the released AdVIL and ValueDICE
+    codes: orthogonal weights, gain 1) or "torch" (``nn.Linear``'s default); biases start as
+    ``nn.Linear``'s (uniform in +-1/sqrt(fan_in)), or at zero with ``zero_bias``. Network k is
+    initialised from ``generators[k]`` layer by layer, exactly as a stack of one would be.
+    """
+
+    def __init__(
+        self,
+        sizes: Sequence[int],
+        generators: Sequence[torch.Generator],
+        init: str = "orthogonal",
+        activation: str = "relu",
+        last_bias: bool = True,
+        zero_bias: bool = False,
+    ):
+        if init not in ("orthogonal", "torch"):
+            raise ConfigError(f"init must be 'orthogonal' or 'torch', got {init!r}")
+        if activation not in ("relu", "tanh"):
+            raise ConfigError(f"activation must be 'relu' or 'tanh', got {activation!r}")
+        self.sizes = tuple(int(s) for s in sizes)
+        self.activation = activation
+        self.n_stack = len(generators)
+        n_layers = len(self.sizes) - 1
+        weights = [torch.empty(self.n_stack, o, i) for i, o in zip(self.sizes[:-1], self.sizes[1:])]
+        biases: list[torch.Tensor | None] = [
+            torch.zeros(self.n_stack, o) if (l < n_layers - 1 or last_bias) else None
+            for l, o in enumerate(self.sizes[1:])
+        ]
+        with torch.no_grad():
+            for k, g in enumerate(generators):
+                for w, b in zip(weights, biases):
+                    fan_in = w.shape[2]
+                    if init == "orthogonal":
+                        torch.nn.init.orthogonal_(w[k], gain=1.0, generator=g)
+                    else:  # nn.Linear: kaiming_uniform(a=sqrt(5)) = U(-1/sqrt(fan_in), 1/sqrt(fan_in))
+                        w[k].uniform_(-1 / math.sqrt(fan_in), 1 / math.sqrt(fan_in), generator=g)
+                    if b is not None and not zero_bias:
+                        b[k].uniform_(-1 / math.sqrt(fan_in), 1 / math.sqrt(fan_in), generator=g)
+        self.weights = [w.requires_grad_(True) for w in weights]
+        self.biases = [b.requires_grad_(True) if b is not None else None for b in biases]
+
+    def parameters(self) -> list[torch.Tensor]:
+        return [p for pair in zip(self.weights, self.biases) for p in pair if p is not None]
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (S, B, in) -> (S, B, out)."""
+        act = torch.relu if self.activation == "relu" else torch.tanh
+        last = len(self.weights) - 1
+        if self.n_stack == 1:  # plain matrix products: a little less overhead than bmm
+            h = x[0]
+            for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+                h = torch.addmm(b[0], h, w[0].t()) if b is not None else h @ w[0].t()
+                if i < last:
+                    h = act(h)
+            return h.unsqueeze(0)
+        h = x
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2)) if b is not None else torch.bmm(h, w.transpose(1, 2))
+            if i < last:
+                h = act(h)
+        return h
+
+    def input_gradient(self, x: torch.Tensor) -> torch.Tensor:
+        """d net(x) / d x for a one-output network, with a graph to the weights (x: (S, B, in))."""
+        if self.activation == "relu":
+            from moma.game.penalties import relu_mlp_input_gradient
+
+            if self.n_stack == 1:
+                return relu_mlp_input_gradient([w[0] for w in self.weights], [None if b is None else b[0] for b in self.biases], x[0]).unsqueeze(0)
+            return relu_mlp_input_gradient(self.weights, self.biases, x)
+        x = x.detach().requires_grad_(True)
+        (g,) = torch.autograd.grad(self(x).sum(), x, create_graph=True)
+        return g
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"weights": [w.detach().clone() for w in self.weights],
+                "biases": [None if b is None else b.detach().clone() for b in self.biases]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        with torch.no_grad():
+            for w, s in zip(self.weights, state["weights"]):
+                w.copy_(s)
+            for b, s in zip(self.biases, state["biases"]):
+                if b is not None:
+                    b.copy_(s)
+
+    def copy_to(self, k: int, net: torch.nn.Sequential, rows: slice | None = None) -> None:
+        """Copy network k's weights into ``net`` (``moma.nets.mlp`` layout); ``rows`` selects
+        output units of the last layer (ValueDICE's actor keeps its mean, drops its log-std)."""
+        linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+        with torch.no_grad():
+            for i, (lin, w, b) in enumerate(zip(linears, self.weights, self.biases)):
+                sel = rows if (rows is not None and i == len(linears) - 1) else slice(None)
+                lin.weight.copy_(w[k][sel])
+                if b is not None:
+                    lin.bias.copy_(b[k][sel])
+                elif lin.bias is not None:
+                    lin.bias.zero_()
+
+
+def make_adam(params: Sequence[torch.Tensor], lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> torch.optim.Adam:
+    """Adam with the multi-tensor step (one fused pass over all parameters). Elementwise, so the
+    S stacked networks are optimised exactly as S separate ones."""
+    return torch.optim.Adam(list(params), lr=lr, betas=betas, eps=eps, foreach=True)
+
+
+def clip_grad_norm_stacked(params: Sequence[torch.Tensor], max_norm: float) -> torch.Tensor:
+    """Clip each stacked network's gradient to ``max_norm`` (the norm over all its parameters,
+    ``torch.nn.utils.clip_grad_norm_``'s rule per network). Returns the (S,) norms before clipping."""
+    grads = [p.grad for p in params if p.grad is not None]
+    sq = torch.stack([g.flatten(1).pow(2).sum(1) for g in grads]).sum(0)  # (S,)
+    norm = sq.sqrt()
+    scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+    return norm
+
+
+def set_grads(params: Sequence[torch.Tensor], grads: Sequence[torch.Tensor | None]) -> None:
+    for p, g in zip(params, grads):
+        p.grad = g
+
+
+# -- the trainer loop -----------------------------------------------------------------------------
+
+
+def fit(
+    learner: Any,
+    steps: int,
+    *,
+    log_every: int = 250,
+    on_chunk: Callable[[int, dict[str, np.ndarray]], bool | None] | None = None,
+    start_step: int = 0,
+    progress: bool = True,
+    description: str = "training",
+) -> tuple[int, float]:
+    """Run ``learner`` from ``start_step`` to ``steps`` updates in chunks of ``log_every``.
+
+    After each chunk ``on_chunk(step, metrics)`` gets the chunk means ((S,) arrays); it logs,
+    evaluates, checkpoints, and returns True to stop early. Returns (last step, seconds).
+    """
+    from moma.console import progress_bar
+
+    t0 = time.time()
+    step = start_step
+    with progress_bar(description, total=steps, enabled=progress) as advance:
+        if start_step:
+            advance(start_step)
+        while step < steps:
+            chunk = min(log_every, steps - step)
+            batches = learner.draw_chunk(chunk)
+            sums: dict[str, torch.Tensor] = {}
+            for t in range(chunk):
+                metrics = learner.update(step + t, {k: v[t] for k, v in batches.items()})
+                for key, value in metrics.items():
+                    sums[key] = value if key not in sums else sums[key] + value
+            step += chunk
+            advance(chunk)
+            means = {k: (v / chunk).numpy().astype(np.float64) for k, v in sums.items()}
+            if on_chunk is not None and on_chunk(step, means):
+                break
+    return step, time.time() - t0
+
+
+class StackedRandomness:
+    """One generator per stacked network for its minibatches and noise.
+
+    ``draw(chunk, n, batch_size, extra)`` gives, for ``chunk`` updates, the minibatch indices
+    (chunk, S, B) and any noise the learner asks for via ``extra(generator, chunk)`` (a dict of
+    (chunk, ...) tensors), stacked to (chunk, S, ...). Network k's stream depends only on its seed.
+    """
+
+    def __init__(self, seeds: Sequence[int], offset: int = 7919):
+        # A different stream from the weights' initialisation (seed + offset).
+        self.generators = [generator(int(s) * 1_000_003 + offset) for s in seeds]
+
+    def draw(self, chunk: int, n: int, batch_size: int, extra: Callable | None = None) -> dict[str, torch.Tensor]:
+        per: list[dict[str, torch.Tensor]] = []
+        for g in self.generators:
+            d = {"idx": torch.randint(n, (chunk, batch_size), generator=g)}
+            if extra is not None:
+                d.update(extra(g, chunk))
+            per.append(d)
+        return {k: torch.stack([d[k] for d in per], dim=1) for k in per[0]}
+
+    def state_dict(self) -> list[torch.Tensor]:
+        return [g.get_state() for g in self.generators]
+
+    def load_state_dict(self, states: list[torch.Tensor]) -> None:
+        for g, s in zip(self.generators, states):
+            g.set_state(s)
+
+
+def gather(table: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Rows of ``table`` (N, ...) at ``idx`` (S, B) -> (S, B, ...), one index_select."""
+    return table.index_select(0, idx.reshape(-1)).view(*idx.shape, *table.shape[1:])
+
+
+# -- running through the experiment runner or the CLI --------------------------------------------
+
+
+def evaluate_policy(policy: Any, env_id: str, n_episodes: int, seed: int) -> list[float]:
+    from moma.evaluation import evaluate
+
+    return list(evaluate(policy, env_id, n_episodes=n_episodes, seed=seed).returns)
+
+
+def run_with_context(
+    learner_factory: Callable[[Any, OfflineData, list[int]], Any],
+    cfg: Any,
+    spec: Any,
+    ctx: Any,
+) -> dict[str, float]:
+    """The body of every offline ``train_run(spec, ctx)``: one network, seed ``spec.seed``.
+
+    Logs the chunk-mean metrics, evaluates every ``cfg.eval_every`` updates (and at the end)
+    with ``cfg.eval_episodes`` episodes, checkpoints every ``cfg.checkpoint_every`` updates and
+    resumes from the last checkpoint. With a collapse detector (AdVIL's ``early_stop``) the run
+    stops when it fires and the saved policy is the detector's choice.
+    """
+    from moma.seeding import seed_everything
+
+    seed_everything(spec.seed)
+    data = load_data(spec.data, spec.env, spec.n_trajectories, trusted=spec.trusted,
+                     normalize_obs=cfg.normalize_obs, normalize_eps=cfg.normalize_eps)
+    learner = learner_factory(cfg, data, [spec.seed])
+    state = ctx.load_checkpoint()
+    start = 0
+    detector = learner.make_detector() if hasattr(learner, "make_detector") else None
+    if state is not None:
+        learner.load_state_dict(state["learner"])
+        start = int(state["step"])
+        if detector is not None and state.get("detector") is not None:
+            detector.load_state_dict(state["detector"])
+        ctx.log.info("resumed at step %d", start)
+    eval_seed = int(getattr(cfg, "eval_seed", 1_000_000))
+    final: dict[str, float] = {}
+
+    def on_chunk(step: int, means: dict[str, np.ndarray]) -> bool:
+        ctx.logger.log(step, {k: float(v[0]) for k, v in means.items()})
+        final.update({k: float(v[0]) for k, v in means.items()})
+        stop = False
+        if detector is not None:
+            detector.update(step, float(means[detector.key][0]), snapshot=lambda: learner.policy_state(0))
+            if cfg.early_stop and detector.collapsed:
+                ctx.log.info("collapse detected at step %d (onset %s); stopping", step, detector.onset)
+                stop = True
+        if cfg.eval_every and step % cfg.eval_every == 0 and step < cfg.steps and not stop:
+            ctx.record_eval(step, evaluate_policy(learner.policy(0), spec.env, cfg.eval_episodes, eval_seed))
+        if cfg.checkpoint_every and step % cfg.checkpoint_every == 0 and step < cfg.steps:
+            ctx.save_checkpoint({"learner": learner.state_dict(), "step": step,
+                                 "detector": None if detector is None else detector.state_dict()})
+        return stop
+
+    step, seconds = fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, start_step=start,
+                        progress=getattr(cfg, "progress", True), description=f"{spec.algorithm} {spec.env}")
+    chosen = "last"
+    choice = detector.choice() if (detector is not None and cfg.early_stop) else None
+    if choice is not None:
+        learner.load_policy_state(0, choice[1])
+        chosen = f"step {choice[0]} (the collapse detector's choice; onset at {detector.onset})"
+    policy = learner.policy(0)
+    policy.meta.update({"algorithm": spec.algorithm, "steps": step, "checkpoint": chosen, "seed": spec.seed})
+    ctx.record_eval(step, evaluate_policy(policy, spec.env, cfg.eval_episodes, eval_seed))
+    saved = policy.save(ctx.run_dir / "policy.zip")
+    ctx.save_policy({"moma_policy": str(saved), "state": learner.policy_state(0)})
+    ctx.log.info("trained %d updates in %.1f s; policy %s (%s)", step - start, seconds, saved, chosen)
+    return {**final, "steps": float(step), "updates_per_s": (step - start) / max(seconds, 1e-9)}
+
+
+# -- the command line: moma train bc|advil|valuedice ------------------------------------------------
+
+
+def add_offline_parser(subparsers, name: str, config_cls: type, summary: str, train_run: Callable) -> None:
+    """``moma train NAME``: the common options, then one ``--field`` per Config field (its help)."""
+    import argparse
+
+    p = subparsers.add_parser(name, help=summary.strip().split("\n")[0], description=summary,
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--env", required=True, help="environment id, e.g. HalfCheetahBulletEnv-v0")
+    p.add_argument("--demos", required=True, type=Path, help="demonstrations file (moma's .npz, or the paper's with --trusted)")
+    p.add_argument("--trusted", action="store_true", help="allow pickle-based demo files (the paper's demos.npz); only for files you trust")
+    p.add_argument("--n-trajs", type=int, default=None, help="use the first K trajectories (default: all)")
+    p.add_argument("--seed", type=int, default=0, help="seed of all randomness")
+    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/NAME/ENV-nK-sS)")
+    p.add_argument("--resume", action="store_true", help="continue from the run folder's checkpoint")
+    for f in dataclasses.fields(config_cls):
+        flag = "--" + f.name.replace("_", "-")
+        help_text = f.metadata.get("help", "")
+        if f.type in (bool, "bool"):
+            p.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=f.default, help=help_text)
+        elif isinstance(f.default, tuple):
+            p.add_argument(flag, dest=f.name, default=f.default, help=help_text + " (comma-separated)",
+                           type=lambda text: tuple(int(x) for x in text.split(",") if x))
+        else:
+            p.add_argument(flag, dest=f.name, type=type(f.default), default=f.default, help=help_text)
+
+    def run(args) -> int:
+        return run_cli(args, name, config_cls, train_run)
+
+    p.set_defaults(func=run)
+
+
+def run_cli(args, name: str, config_cls: type, train_run: Callable) -> int:
+    """Run one training from parsed CLI arguments in a run folder, with the experiment runner's
+    context (metrics, checkpoints, evaluations), and print where the policy is."""
+    import json
+    import shutil
+
+    from moma.console import console
+    from moma.experiments.context import RunContext, load_checkpoint_file
+    from moma.experiments.spec import RunSpec
+    from moma.logging import MetricsLogger
+
+    defaults = config_cls()
+    overrides = {}
+    for f in dataclasses.fields(config_cls):
+        value = getattr(args, f.name)
+        if value != getattr(defaults, f.name):
+            overrides[f.name] = list(value) if isinstance(value, tuple) else value
+    spec = RunSpec(name, args.env, seed=args.seed, data=str(args.demos), n_trajectories=args.n_trajs,
+                   overrides=overrides, trusted=args.trusted)
+    out = args.out or Path("runs") / name / f"{_slug(args.env)}-n{args.n_trajs or 'all'}-s{args.seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoint = load_checkpoint_file(out / "checkpoint.pt") if args.resume else None
+    if args.resume and checkpoint is None:
+        console.print(f"[yellow]no checkpoint in {out}; starting from scratch[/yellow]")
+    logger = MetricsLogger(out, resume=checkpoint["logger"] if checkpoint else None, fresh=checkpoint is None)
+    if checkpoint is None:
+        (out / "evals.jsonl").unlink(missing_ok=True)
+    else:
+        from moma.logging import truncate_lines
+
+        truncate_lines(out / "evals.jsonl", int(checkpoint["evals"]))
+    run_log = logging.getLogger(f"moma.train.{name}")
+    ctx = RunContext(spec, out, logger, run_log, checkpoint)
+    # Config overrides must be plain JSON (tuples as lists); convert back before training.
+    cfg_fix = {f.name: tuple(v) for f in dataclasses.fields(config_cls)
+               for k, v in overrides.items() if k == f.name and isinstance(f.default, tuple)}
+    original_config = ctx.config
+
+    def config(defaults_obj):
+        resolved = original_config(defaults_obj)
+        return dataclasses.replace(resolved, **cfg_fix) if cfg_fix else resolved
+
+    ctx.config = config  # type: ignore[method-assign]
+    try:
+        result = train_run(spec, ctx)
+    finally:
+        logger.close()
+    (out / "checkpoint.pt").unlink(missing_ok=True)
+    evals = [json.loads(line) for line in (out / "evals.jsonl").read_text().splitlines() if line.strip()]
+    last = evals[-1] if evals else None
+    console.print(f"[bold]{name}[/bold] {args.env}: {result.get('steps', 0):.0f} updates, "
+                  f"{result.get('updates_per_s', 0):.0f} updates/s"
+                  + (f"; J = {last['mean']:.1f} +- {last['se']:.1f} over {last['n']} episodes" if last else ""))
+    console.print(f"policy: {out / 'policy.zip'}  (moma.policies.load_policy)   metrics: {out / 'metrics.csv'}")
+    del shutil
+    return 0
+
+
+def _slug(text: str) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_")
