@@ -173,6 +173,9 @@ class StackedMLP:
     initialised from ``generators[k]`` layer by layer, exactly as a stack of one would be.
     """
 
+    #: a stack of one uses 2-D matrix products (faster; equal to the batched path up to rounding)
+    plain_single = True
+
     def __init__(
         self,
         sizes: Sequence[int],
@@ -215,7 +218,7 @@ class StackedMLP:
         """x: (S, B, in) -> (S, B, out)."""
         act = torch.relu if self.activation == "relu" else torch.tanh
         last = len(self.weights) - 1
-        if self.n_stack == 1:  # plain matrix products: a little less overhead than bmm
+        if self.n_stack == 1 and self.plain_single:  # plain matrix products: less overhead than bmm
             h = x[0]
             for i, (w, b) in enumerate(zip(self.weights, self.biases)):
                 h = torch.addmm(b[0], h, w[0].t()) if b is not None else h @ w[0].t()
@@ -234,7 +237,7 @@ class StackedMLP:
         if self.activation == "relu":
             from moma.game.penalties import relu_mlp_input_gradient
 
-            if self.n_stack == 1:
+            if self.n_stack == 1 and self.plain_single:
                 return relu_mlp_input_gradient([w[0] for w in self.weights], [None if b is None else b[0] for b in self.biases], x[0]).unsqueeze(0)
             return relu_mlp_input_gradient(self.weights, self.biases, x)
         x = x.detach().requires_grad_(True)

@@ -131,8 +131,11 @@ class ValueDICE:
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1)
         return torch.tanh(mu + log_std.exp() * noise)
 
-    def update(self, step: int, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def terms(self, batch: dict[str, torch.Tensor], reverse: bool = True):
+        """J (S,), nu's gradient penalty (S,), pi's orthogonal regulariser (S,) and metrics.
+        With ``reverse`` the policy's actions enter nu through the gradient reversal."""
         cfg = self.cfg
+        flip = _Reverse.apply if reverse else (lambda x: x)
         idx = batch["idx"]
         obs, acts, nxt = O.gather(self.obs, idx), O.gather(self.acts, idx), O.gather(self.next_obs, idx)
         next_live = O.gather(self.next_live, idx)
@@ -141,8 +144,8 @@ class ValueDICE:
         else:
             init, init_live = O.gather(self.first_obs, batch["first"]), 1.0
         # The policy's actions (zero in the absorbing state), through the gradient reversal.
-        a_next = _Reverse.apply(self.sample_actions(nxt[..., :-1], batch["noise_next"]) * next_live)
-        a_init = _Reverse.apply(self.sample_actions(init[..., :-1], batch["noise_init"]) * init_live)
+        a_next = flip(self.sample_actions(nxt[..., :-1], batch["noise_next"]) * next_live)
+        a_init = flip(self.sample_actions(init[..., :-1], batch["noise_init"]) * init_live)
         expert_in = torch.cat([obs, acts], -1)
         next_in = torch.cat([nxt, a_next], -1)
         init_in = torch.cat([init, a_init], -1)
@@ -155,6 +158,10 @@ class ValueDICE:
         inter = alpha * expert_in + (1 - alpha) * shuffled
         gp, m_gp = gradient_norm_penalty(self.nu.input_gradient(inter), cfg.grad_target, cfg.gp_weight)
         ortho, _ = orthogonal_penalty(self.pi.weights, cfg.ortho_weight, gram="rows")
+        return j, gp, ortho, {**m, **m_gp}
+
+    def update(self, step: int, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        j, gp, ortho, m = self.terms(batch)
         nu_loss, pi_loss = valuedice_losses(j, gp, ortho)
         # One backward: nu gets d(J + gp)/dnu; through the reversal pi gets d(-J)/dpi; ortho only
         # depends on pi. Sum = nu_loss's nu-gradient and pi_loss's pi-gradient.
@@ -163,7 +170,7 @@ class ValueDICE:
         self.opt_nu.step()
         self.opt_pi.step()
         return {"objective": m["objective"], "nu_loss": nu_loss.detach(), "pi_loss": pi_loss.detach(),
-                "nu_expert": m["nu_expert"], "grad_norm": m_gp["grad_norm"], "gradient_penalty": m_gp["gradient_penalty"]}
+                "nu_expert": m["nu_expert"], "grad_norm": m["grad_norm"], "gradient_penalty": m["gradient_penalty"]}
 
     def policy(self, k: int = 0):
         """Seed k's policy as a ``MomaPolicy``: the actor's mode (tanh of the mean; argmax)."""
