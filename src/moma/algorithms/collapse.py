@@ -7,7 +7,8 @@ period of steady decreases". This module makes that check precise:
 - the input is the policy-loss curve as the trainer logs it (means over chunks of updates);
 - the typical size of a change between consecutive points, sigma, is estimated robustly (1.4826
   x the median absolute change) over the curve so far, after a warm-up;
-- a point is a *spike* when it moves by more than ``threshold`` x sigma from its predecessor;
+- a point is a *spike* when it lies more than ``threshold`` x sigma away from the local level
+  (the median of the ``window`` points before it), so one outlier is one spike;
 - the curve has *collapsed* when ``n_spikes`` spikes fall within ``window`` consecutive points;
   the onset is the first of them. One outlier alone is not a collapse.
 - while the curve is healthy, each point at a new running minimum of the loss is a *candidate*;
@@ -75,7 +76,9 @@ class CollapseDetector:
                 self._collapse(i)
                 return True
             return False
-        if i > cfg.warmup and np.isfinite(sigma) and abs(value - self.values[i - 1]) > cfg.threshold * sigma:
+        # The local level: the median of the previous ``window`` points (robust to an outlier).
+        level = float(np.median(self.values[max(cfg.warmup, i - cfg.window) : i])) if i > cfg.warmup + 2 else None
+        if level is not None and np.isfinite(sigma) and abs(value - level) > cfg.threshold * sigma:
             self.spikes.append(i)
             recent = [j for j in self.spikes if j > i - cfg.window]
             if len(recent) >= cfg.n_spikes:
