@@ -1,0 +1,92 @@
+"""AdRIL: Adversarial Reward-moment Imitation Learning (supplementary B.2, equation 5, Table 10).
+
+AdRIL is SAC (soft Q-learning DQN for discrete actions) whose replay buffer holds every expert
+transition from the start and relabels the whole buffer at the end of each round of
+``f_update_freq`` environment steps with minus the cost of equation (5): under the indicator
+kernel, expert rows +1/|D_E|, the rows of every earlier round -1/|D̄_k| (all learner data so far),
+the current round's rows 0 (times ``reward_scale``, |D_E| by default, so that expert rows get 1).
+The round of each row is a field of the buffer of its own (``ImitationReplayBuffer.rounds``).
+Sampling is standard by default (HalfCheetah) or balanced (an expert row with probability 1/2,
+Figure 7's option for Ant).
+
+    moma train adril --env HalfCheetahBulletEnv-v0 \\
+        --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from moma.algorithms.online import (
+    OffPolicyConfig,
+    add_common_cli,
+    check_offpolicy_config,
+    expert_rows,
+    load_expert_dataset,
+    make_offpolicy_learner,
+    run_cli,
+    run_learner,
+)
+from moma.errors import ConfigError
+from moma.game.online import WEIGHTINGS
+
+NAME = "adril"
+
+
+@dataclasses.dataclass(frozen=True)
+class Config(OffPolicyConfig):
+    """AdRIL's settings: Table 10 (SAC's are those of ``OffPolicyConfig``)."""
+
+    sampling: str = "standard"  # C.3: standard sampling (HalfCheetah); "balanced" for Ant (Figure 7)
+    f_update_freq: int = 1250  # Table 10: environment steps per round (reward recomputation)
+    weighting: str = "count"  # "count": equation (5); "rounds": the authors' code (expert 1, past -1/k)
+    reward_scale: float | None = None  # factor on the rewards; None: |D_E| (expert rows get 1)
+    kernel: str = "indicator"  # "indicator" (equation 5 as run in the paper) or "gaussian" (B.2)
+    bandwidth: float = 1.0  # Gaussian kernel width on expert-normalised (s, a)
+    n_centres: int = 1024  # Gaussian kernel: sampled rows per side for the kernel means
+
+
+def check_config(cfg: Config) -> None:
+    check_offpolicy_config(cfg)
+    if cfg.f_update_freq < 1:
+        raise ConfigError(f"f_update_freq must be at least 1, got {cfg.f_update_freq}")
+    if cfg.weighting not in WEIGHTINGS:
+        raise ConfigError(f"weighting must be one of {WEIGHTINGS}, got {cfg.weighting!r}")
+    if cfg.kernel not in ("indicator", "gaussian"):
+        raise ConfigError(f"kernel must be 'indicator' or 'gaussian', got {cfg.kernel!r}")
+
+
+def buffer_kwargs(cfg: Config, expert) -> dict:
+    return dict(
+        expert=expert, labels="adril", sampling=cfg.sampling, expert_fraction=cfg.expert_fraction,
+        round_length=cfg.f_update_freq, weighting=cfg.weighting, reward_scale=cfg.reward_scale,
+        kernel=cfg.kernel, bandwidth=cfg.bandwidth, n_centres=cfg.n_centres,
+    )
+
+
+def build(spec, cfg: Config):
+    """The SB3 learner with AdRIL's buffer (expert rows in place), before any step."""
+    from moma.envs import env_spaces
+
+    obs_space, act_space = env_spaces(spec.env)
+    dataset = load_expert_dataset(spec, cfg, obs_space, act_space)
+    return make_offpolicy_learner(spec.env, cfg, spec.seed, buffer_kwargs(cfg, expert_rows(dataset, act_space)))
+
+
+def train_run(spec, ctx) -> dict[str, float]:
+    """The trainer contract of ``moma.experiments``: AdRIL for ``total_timesteps`` env steps."""
+    cfg = ctx.config(Config())
+    check_config(cfg)
+    model = build(spec, cfg)
+    return run_learner(model, spec, cfg, ctx)
+
+
+def register_cli(subparsers) -> None:
+    p = subparsers.add_parser(
+        NAME, help="AdRIL (reward moments, equation 5) on SAC / soft Q-learning",
+        description="AdRIL: SAC whose replay buffer relabels every round with equation (5)'s cost.",
+    )
+    add_common_cli(p, NAME, Config.total_timesteps)
+    p.add_argument("--sampling", choices=["standard", "balanced"], default=None, help="replay sampling (default standard; balanced: half expert rows, Figure 7)")
+    p.add_argument("--f-update-freq", type=int, default=None, help="environment steps per round (default 1250, Table 10)")
+    p.set_defaults(func=lambda args: run_cli(args, NAME, {"sampling": args.sampling, "f_update_freq": args.f_update_freq}))

@@ -1,0 +1,220 @@
+"""GAIL: Generative Adversarial Imitation Learning (Ho and Ermon 2016; Table 8).
+
+SB3's PPO is the generator, on a vector env wrapped by ``GAILRewardWrapper``, which replaces the
+env's reward with ``-log(1 - D(s, a))`` (``moma.game.online.gail_reward``), D being the
+probability that (s, a) is the expert's. After each PPO rollout the discriminator (an MLP
+256 x 256 on expert-normalised s and a in [-1, 1], one-hot when discrete) takes logistic-regression
+steps on batches of ``expert_batch_size`` expert and as many generator pairs of that rollout, as
+the authors' ``imitation`` version did. PPO's ``train()`` is untouched; only its env's reward changes.
+
+Early termination (Ant, LunarLander) needs nothing special: the wrapper rewards each step, and PPO
+treats termination (no bootstrap) and time limits (bootstrap from the final observation) itself, so
+episodes of any length mix freely in a rollout.
+
+    moma train gail --env HalfCheetahBulletEnv-v0 \\
+        --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from moma.algorithms.online import add_common_cli, load_expert_dataset, make_sb3_vec_env, run_cli, run_learner
+from moma.errors import ConfigError
+from moma.game.online import gail_discriminator_loss, gail_reward
+from moma.nets import mlp
+
+NAME = "gail"
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """GAIL's settings: Table 8 and what the authors' code (imitation + SB3 PPO) left at defaults."""
+
+    total_timesteps: int = 500_000  # environment steps (C.2: online learners train for 500k)
+    n_trajectories: int = 5  # expert trajectories when the spec names none (C.2: 5 for HalfCheetah)
+    eval_freq: int = 25_000  # environment steps between evaluations
+    eval_episodes: int = 10  # C.2: 10 trajectories per point
+    n_steps: int = 1024  # Table 8: PPO steps per env copy per rollout
+    n_envs: int = 8  # the authors' code: make_vec_env(env, n_envs=8)
+    expert_batch_size: int = 32  # Table 8: expert pairs per discriminator batch
+    disc_updates_per_round: int = 2  # imitation's default n_disc_updates_per_round, as the authors ran it
+    disc_hidden: tuple[int, ...] = (256, 256)  # the authors' code: ActObsMLP hid_sizes=(256, 256)
+    disc_learning_rate: float = 1e-3  # imitation's default (Adam's default learning rate)
+    hidden: tuple[int, ...] = (256, 256)  # the authors' code: PPO net_arch=[256, 256]
+    discrete_hidden: tuple[int, ...] = (64, 64)  # the authors' code: 64 x 64 for discrete tasks
+    learning_rate: float = 3e-4  # SB3's PPO default
+    batch_size: int = 64  # SB3's PPO default
+    n_epochs: int = 10  # SB3's PPO default
+    gamma: float = 0.99  # SB3's PPO default
+    gae_lambda: float = 0.95  # SB3's PPO default
+    ent_coef: float = 0.0  # SB3's PPO default
+
+
+def check_config(cfg: Config) -> None:
+    for name in ("total_timesteps", "eval_freq", "eval_episodes", "n_steps", "n_envs", "expert_batch_size", "disc_updates_per_round", "batch_size", "n_epochs"):
+        if getattr(cfg, name) < 1:
+            raise ConfigError(f"{name} must be at least 1, got {getattr(cfg, name)}")
+
+
+class Discriminator(torch.nn.Module):
+    """D(s, a) logits: an MLP on expert-normalised observations and actions (unit Box or one-hot)."""
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space, hidden, obs_mean, obs_std):
+        super().__init__()
+        self.discrete = isinstance(action_space, gym.spaces.Discrete)
+        self.n_act = int(action_space.n) if self.discrete else int(np.prod(action_space.shape))
+        if not self.discrete:
+            self.register_buffer("act_low", torch.as_tensor(action_space.low, dtype=torch.float32).reshape(-1))
+            self.register_buffer("act_high", torch.as_tensor(action_space.high, dtype=torch.float32).reshape(-1))
+        self.register_buffer("obs_mean", torch.as_tensor(obs_mean, dtype=torch.float32))
+        self.register_buffer("obs_std", torch.as_tensor(obs_std, dtype=torch.float32))
+        self.net = mlp(int(np.prod(observation_space.shape)) + self.n_act, 1, hidden, "relu")
+
+    def features(self, obs: torch.Tensor, acts: torch.Tensor) -> torch.Tensor:
+        obs = (obs.reshape(len(obs), -1).float() - self.obs_mean) / self.obs_std
+        if self.discrete:
+            acts = torch.nn.functional.one_hot(acts.reshape(-1).long(), self.n_act).float()
+        else:
+            acts = acts.reshape(len(acts), -1).float()
+            acts = 2.0 * (acts.clamp(self.act_low, self.act_high) - self.act_low) / (self.act_high - self.act_low) - 1.0
+        return torch.cat([obs, acts], 1)
+
+    def forward(self, obs: torch.Tensor, acts: torch.Tensor) -> torch.Tensor:
+        return self.net(self.features(obs, acts)).reshape(-1)
+
+
+class GAILRewardWrapper(VecEnvWrapper):
+    """Replaces the reward of each step with ``-log(1 - D(s, a))`` for the (s, a) just taken, and
+    keeps the generator's pairs of the current rollout for the discriminator."""
+
+    def __init__(self, venv, discriminator: Discriminator):
+        super().__init__(venv)
+        self.discriminator = discriminator
+        self._obs = None
+        self._actions = None
+        self.pairs: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def reset(self):
+        self._obs = self.venv.reset()
+        return self._obs
+
+    def step_async(self, actions):
+        self._actions = np.asarray(actions)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        new_obs, env_rewards, dones, infos = self.venv.step_wait()
+        obs, acts = self._obs, self._actions
+        with torch.no_grad():
+            rewards = gail_reward(self.discriminator(torch.as_tensor(obs), torch.as_tensor(acts))).numpy().astype(np.float32)
+        for info, r in zip(infos, env_rewards):
+            info["env_reward"] = float(r)  # the true reward, for diagnostics only
+        self.pairs.append((np.array(obs, copy=True), np.array(acts, copy=True)))
+        # after an episode ends the VecEnv has reset that copy: new_obs is the next episode's s_0
+        self._obs = new_obs
+        return new_obs, rewards, dones, infos
+
+    def take_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        obs = np.concatenate([o for o, _ in self.pairs])
+        acts = np.concatenate([a for _, a in self.pairs])
+        self.pairs = []
+        return obs, acts
+
+
+class DiscriminatorCallback(BaseCallback):
+    """After each PPO rollout: ``disc_updates_per_round`` discriminator steps on that rollout."""
+
+    def __init__(self, gail: "GAILState"):
+        super().__init__(verbose=0)
+        self.gail = gail
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        metrics = self.gail.train_discriminator()
+        for key, value in metrics.items():
+            self.logger.record(f"train/{key}", value)
+
+
+class GAILState:
+    """The discriminator, its optimiser, the expert pairs and the sampling generator."""
+
+    def __init__(self, cfg: Config, dataset, observation_space, action_space, seed: int):
+        obs, acts = dataset.pairs()
+        norm = dataset.obs_normalizer()
+        self.cfg = cfg
+        self.expert_obs = torch.as_tensor(obs, dtype=torch.float32)
+        self.expert_acts = torch.as_tensor(acts)
+        torch.manual_seed(seed)
+        self.disc = Discriminator(observation_space, action_space, cfg.disc_hidden, norm.mean, norm.std + 1e-8)
+        self.opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_learning_rate)
+        self.gen = torch.Generator().manual_seed(seed + 1)
+        self.wrapper: GAILRewardWrapper | None = None
+
+    def train_discriminator(self) -> dict[str, float]:
+        obs, acts = self.wrapper.take_pairs()
+        obs, acts = torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(acts)
+        b = self.cfg.expert_batch_size
+        metrics: dict[str, float] = {}
+        for _ in range(self.cfg.disc_updates_per_round):
+            e = torch.randint(0, len(self.expert_obs), (b,), generator=self.gen)
+            g = torch.randint(0, len(obs), (b,), generator=self.gen)
+            loss, metrics = gail_discriminator_loss(self.disc(self.expert_obs[e], self.expert_acts[e]), self.disc(obs[g], acts[g]))
+            self.opt.zero_grad()
+            loss.backward()
+            self.opt.step()
+        return metrics
+
+    def state_dict(self) -> dict:
+        return {"disc": self.disc.state_dict(), "opt": self.opt.state_dict(), "gen": self.gen.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.disc.load_state_dict(state["disc"])
+        self.opt.load_state_dict(state["opt"])
+        self.gen.set_state(state["gen"])
+
+
+def build(spec, cfg: Config):
+    """(PPO on the reward-wrapped vector env, GAILState)."""
+    from stable_baselines3 import PPO
+
+    from moma.envs import env_spaces
+
+    obs_space, act_space = env_spaces(spec.env)
+    dataset = load_expert_dataset(spec, cfg, obs_space, act_space)
+    gail = GAILState(cfg, dataset, obs_space, act_space, spec.seed)
+    venv = GAILRewardWrapper(make_sb3_vec_env(spec.env, cfg.n_envs), gail.disc)
+    gail.wrapper = venv
+    hidden = cfg.discrete_hidden if isinstance(act_space, gym.spaces.Discrete) else cfg.hidden
+    model = PPO(
+        "MlpPolicy", venv, n_steps=cfg.n_steps, learning_rate=cfg.learning_rate, batch_size=cfg.batch_size,
+        n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
+        policy_kwargs=dict(net_arch=list(hidden)), seed=spec.seed, device="cpu", verbose=0,
+    )
+    return model, gail
+
+
+def train_run(spec, ctx) -> dict[str, float]:
+    """The trainer contract of ``moma.experiments``: GAIL for ``total_timesteps`` env steps."""
+    cfg = ctx.config(Config())
+    check_config(cfg)
+    model, gail = build(spec, cfg)
+    return run_learner(model, spec, cfg, ctx, extra_state=gail.state_dict, load_extra=gail.load_state_dict,
+                       callbacks=[DiscriminatorCallback(gail)], log_interval=1)
+
+
+def register_cli(subparsers) -> None:
+    p = subparsers.add_parser(
+        NAME, help="GAIL (discriminator reward -log(1 - D)) on SB3's PPO",
+        description="GAIL: PPO on an env whose reward is -log(1 - D(s, a)), D trained against the expert's pairs.",
+    )
+    add_common_cli(p, NAME, Config.total_timesteps)
+    p.set_defaults(func=lambda args: run_cli(args, NAME, {}))

@@ -1,0 +1,739 @@
+"""What GAIL, SQIL and AdRIL share: expert data in a replay buffer, evaluation, checkpoints.
+
+Each online learner is a Stable-Baselines3 algorithm plus a data transform (STYLE.md, 4): SQIL and
+AdRIL pass ``ImitationReplayBuffer`` as SAC's (or DQN's) ``replay_buffer_class``, GAIL wraps PPO's
+vector env with a reward wrapper. SB3's ``train()`` is never copied or overridden.
+
+- ``ImitationReplayBuffer``: SB3's ``ReplayBuffer`` for the learner's rows, plus the expert rows kept
+  apart (never overwritten when the circular buffer wraps) and a ``rounds`` field of its own giving
+  the round that produced each learner row (``EXPERT_ROUND`` for expert rows). The rewards SB3
+  samples are labels the buffer computes: SQIL's (expert 1, learner 0) or AdRIL's equation (5),
+  recomputed for the whole buffer, vectorised, at the end of every round of ``round_length``
+  environment steps. Sampling is "standard" (uniform over expert and learner rows) or "balanced"
+  (a fixed fraction, 1/2 by default, of each batch from the expert rows), from the buffer's own
+  seeded generator (checkpointed with it).
+- ``OnlineCallback``: evaluation every ``eval_freq`` environment steps (10 episodes, as the paper),
+  a checkpoint of the whole state at each evaluation, progress, and a per-round metrics row.
+- ``run_learner``: resume from the run's checkpoint (or start fresh), learn, evaluate at the end,
+  save the final policy as a ``MomaPolicy``.
+
+Resume is exact: a checkpoint is taken at the start of a rollout (after SB3's last update), and the
+training env copies are reset there with a seed derived from the run's seed and the checkpoint's
+index, in the uninterrupted run as in a resumed one. The episode that was running is cut there (its
+last stored transition keeps done=False, so SAC bootstraps through it as for a time limit). A
+physics engine's mid-episode state cannot be saved in general; this way a resumed run makes
+the same later updates as an uninterrupted one, for any environment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+import sys
+import time
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.utils import get_device
+
+from moma.errors import ConfigError, DataError
+from moma.game.online import EXPERT_ROUND, adril_rewards, gaussian_kernel_rewards, sqil_rewards
+
+SAMPLINGS = ("standard", "balanced")
+LABELS = ("sqil", "adril")
+KERNELS = ("indicator", "gaussian")
+
+# Counters of SB3 algorithms that decide later updates (learning-rate progress, DQN's target
+# updates and exploration); saved and restored by name where the algorithm has them.
+_COUNTERS = ("num_timesteps", "_episode_num", "_n_updates", "_n_calls", "exploration_rate", "_current_progress_remaining")
+
+
+# -- the learners' settings ---------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class OffPolicyConfig:
+    """Settings shared by SQIL and AdRIL: SAC for continuous actions (Tables 9 and 10), soft
+    Q-learning (DQN with a Boltzmann policy) for discrete ones (the authors' SQLPolicy)."""
+
+    total_timesteps: int = 500_000  # environment steps (C.2: online learners train for 500k)
+    n_trajectories: int = 5  # expert trajectories when the spec names none (C.2: 5 for HalfCheetah)
+    sampling: str = "balanced"  # "standard" (uniform over all rows) or "balanced" (expert_fraction)
+    expert_fraction: float = 0.5  # share of each batch drawn from expert rows when balanced
+    eval_freq: int = 25_000  # environment steps between evaluations (the paper's curves)
+    eval_episodes: int = 10  # C.2: "we average the cumulative reward of 10 trajectories"
+    # SAC (continuous actions)
+    gamma: float = 0.98  # Tables 9 and 10
+    tau: float = 0.02  # Tables 9 and 10
+    train_freq: int = 64  # Tables 9 and 10
+    gradient_steps: int = 64  # Tables 9 and 10
+    learning_rate: float = 7.3e-4  # Tables 9 and 10: linear schedule from 7.3e-4
+    lr_schedule: str = "linear"  # "linear" (to 0 at total_timesteps) or "constant"
+    hidden: tuple[int, ...] = (256, 256)  # C.2: 256 x 2 ReLU for every learner
+    batch_size: int = 256  # SB3's SAC default (the authors kept it)
+    buffer_size: int = 1_000_000  # SB3's default (the authors kept it); learner rows only
+    learning_starts: int = 100  # SB3's default (the authors kept it)
+    ent_coef: str = "auto"  # the authors' code: ent_coef='auto'
+    # soft Q-learning (discrete actions): SB3's DQN defaults with the authors' changes
+    discrete_hidden: tuple[int, ...] = (64, 64)  # the authors' code: net_arch=[64, 64]
+    dqn_learning_rate: float = 1e-4  # SB3's DQN default
+    dqn_gamma: float = 0.99  # SB3's DQN default (the authors did not change it)
+    dqn_batch_size: int = 32  # SB3's DQN default
+    dqn_train_freq: int = 4  # SB3's DQN default
+    dqn_target_update_interval: int = 10_000  # SB3's DQN default
+    dqn_learning_starts: int = 1  # the authors' code: learning_starts=1
+    temperature: float = 1.0  # Boltzmann policy: pi(a|s) proportional to exp(Q(s, a) / temperature)
+
+
+def check_offpolicy_config(cfg: OffPolicyConfig) -> None:
+    if cfg.sampling not in SAMPLINGS:
+        raise ConfigError(f"sampling must be one of {SAMPLINGS}, got {cfg.sampling!r}")
+    if not 0.0 < cfg.expert_fraction < 1.0:
+        raise ConfigError(f"expert_fraction must be in (0, 1), got {cfg.expert_fraction}")
+    if cfg.lr_schedule not in ("linear", "constant"):
+        raise ConfigError(f"lr_schedule must be 'linear' or 'constant', got {cfg.lr_schedule!r}")
+    for name in ("total_timesteps", "eval_freq", "eval_episodes", "train_freq", "gradient_steps", "batch_size", "buffer_size"):
+        if getattr(cfg, name) < 1:
+            raise ConfigError(f"{name} must be at least 1, got {getattr(cfg, name)}")
+    if cfg.temperature <= 0:
+        raise ConfigError(f"temperature must be positive, got {cfg.temperature}")
+
+
+class LinearSchedule:
+    """SB3 learning-rate schedule: ``initial * progress_remaining`` (1 at the start, 0 at the end)."""
+
+    def __init__(self, initial: float):
+        self.initial = float(initial)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
+
+
+# -- expert data ----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertRows:
+    """Expert transitions in the form a replay buffer stores them.
+
+    obs, next_obs (N, *obs_shape) float32; acts (N, act_dim) float32 in SB3's buffer space (Box
+    actions rescaled to [-1, 1], as SAC stores them) or (N, 1) int64 for Discrete; dones (N,)
+    float32: 1 where s' is terminal (early termination; truncation is not termination).
+    """
+
+    obs: np.ndarray
+    acts: np.ndarray
+    next_obs: np.ndarray
+    dones: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+
+def expert_rows(dataset, action_space: gym.Space) -> ExpertRows:
+    """The transitions of ``dataset`` (a ``moma.data.Dataset``) for ``ImitationReplayBuffer``.
+
+    Steps without a recorded s' (the last step of each of the paper's trajectories) are left out.
+    """
+    from moma.data import ActionScaler
+
+    tr = dataset.transitions()
+    if isinstance(action_space, gym.spaces.Box):
+        acts = ActionScaler.from_space(action_space).to_unit(tr.acts.reshape(len(tr), -1)).astype(np.float32)
+    else:
+        acts = tr.acts.reshape(len(tr), 1).astype(np.int64)
+    return ExpertRows(
+        obs=tr.obs.astype(np.float32),
+        acts=acts,
+        next_obs=tr.next_obs.astype(np.float32),
+        dones=tr.terminated.astype(np.float32),
+    )
+
+
+def load_expert_dataset(spec, cfg, observation_space: gym.Space, action_space: gym.Space):
+    """The spec's demonstrations, the first ``spec.n_trajectories`` (or ``cfg.n_trajectories``)."""
+    from moma.data import load_demos
+
+    if spec.data is None:
+        raise ConfigError(f"{spec.algorithm} needs demonstrations: give the spec's data (moma train {spec.algorithm} --demos FILE)")
+    ds = load_demos(spec.data, trusted=spec.trusted, env_id=spec.env)
+    k = spec.n_trajectories or cfg.n_trajectories
+    ds = ds.first(k)  # raises a DataError naming the file when it holds fewer
+    ds.check_spaces(observation_space, action_space)
+    return ds
+
+
+# -- the replay buffer ----------------------------------------------------------------------------
+
+
+class ImitationReplayBuffer(ReplayBuffer):
+    """SB3 ``ReplayBuffer`` with expert rows, a round field and imitation labels as rewards.
+
+    Pass it as ``replay_buffer_class`` with ``replay_buffer_kwargs=dict(expert=ExpertRows, ...)``.
+
+    expert: the expert rows (kept in arrays of their own, never overwritten).
+    labels: "sqil" (expert 1, learner 0) or "adril" (equation 5, see ``moma.game.online``).
+    sampling: "standard" (uniform over expert and learner rows) or "balanced" (exactly
+        ``round(expert_fraction * batch_size)`` expert rows per batch, the rest learner rows).
+    round_length: environment steps per round (AdRIL's f_update_freq); None: a single round.
+    weighting: AdRIL's "count" (equation 5) or "rounds" (the authors' code), see ``adril_weights``.
+    reward_scale: factor on AdRIL's rewards; None: |D_E|, so that expert rows get 1 as in SQIL.
+    kernel: "indicator" (equation 5 as the paper runs it) or "gaussian" (B.2's relaxation) with
+        ``bandwidth`` on expert-normalised (s, a) features and ``n_centres`` sampled rows per side.
+    seed: the buffer's sampling generator.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        device: torch.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        *,
+        expert: ExpertRows,
+        labels: str = "sqil",
+        sampling: str = "balanced",
+        expert_fraction: float = 0.5,
+        round_length: int | None = None,
+        weighting: str = "count",
+        reward_scale: float | None = None,
+        kernel: str = "indicator",
+        bandwidth: float = 1.0,
+        n_centres: int = 1024,
+        seed: int = 0,
+    ):
+        if optimize_memory_usage:
+            raise ConfigError("ImitationReplayBuffer does not support optimize_memory_usage")
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
+        if labels not in LABELS:
+            raise ConfigError(f"labels must be one of {LABELS}, got {labels!r}")
+        if sampling not in SAMPLINGS:
+            raise ConfigError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
+        if kernel not in KERNELS:
+            raise ConfigError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+        if round_length is not None and round_length < 1:
+            raise ConfigError(f"round_length (f_update_freq) must be at least 1, got {round_length}")
+        if len(expert) == 0:
+            raise DataError("ImitationReplayBuffer: no expert transitions")
+        self.expert = ExpertRows(
+            obs=np.asarray(expert.obs, dtype=np.float32).reshape(len(expert), *self.obs_shape),
+            acts=np.asarray(expert.acts).reshape(len(expert), self.action_dim).astype(self.actions.dtype),
+            next_obs=np.asarray(expert.next_obs, dtype=np.float32).reshape(len(expert), *self.obs_shape),
+            dones=np.asarray(expert.dones, dtype=np.float32).reshape(len(expert)),
+        )
+        self.labels, self.sampling, self.expert_fraction = labels, sampling, float(expert_fraction)
+        self.round_length, self.weighting, self.kernel = round_length, weighting, kernel
+        self.reward_scale = float(len(expert) if reward_scale is None else reward_scale)
+        self.bandwidth, self.n_centres = float(bandwidth), int(n_centres)
+        # The round that produced each learner row: a field of its own (STYLE.md, 4).
+        self.rounds = np.full((self.buffer_size, self.n_envs), EXPERT_ROUND - 1, dtype=np.int32)
+        self.expert_rewards = np.zeros(len(expert), dtype=np.float32)
+        self.current_round = 0
+        self.n_steps_added = 0  # environment steps (calls of add) so far
+        self.rng = np.random.default_rng(seed)
+        self._centres: tuple[torch.Tensor, torch.Tensor] | None = None
+        if kernel == "gaussian":
+            feats = self._features(self.expert.obs, self.expert.acts, fit=True)
+            self._expert_feats = feats
+        self.relabel()
+
+    # labels -------------------------------------------------------------------------------------
+
+    @property
+    def n_learner(self) -> int:
+        """Learner rows stored (each env copy's row counts)."""
+        return (self.buffer_size if self.full else self.pos) * self.n_envs
+
+    def _features(self, obs: np.ndarray, acts: np.ndarray, fit: bool = False) -> torch.Tensor:
+        """Expert-normalised (s, a) for the Gaussian kernel (one-hot actions when discrete)."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(len(obs), int(np.prod(self.obs_shape)))
+        if fit:
+            self._obs_mean, self._obs_std = obs.mean(0), obs.std(0) + 1e-6
+        obs = (obs - self._obs_mean) / self._obs_std
+        if isinstance(self.action_space, gym.spaces.Discrete):
+            acts = np.eye(self.action_space.n, dtype=np.float32)[np.asarray(acts).reshape(-1).astype(np.int64)]
+        acts = np.asarray(acts, dtype=np.float32).reshape(len(obs), -1 if len(obs) else self.action_dim)
+        return torch.as_tensor(np.concatenate([obs, acts], 1))
+
+    def relabel(self) -> None:
+        """Recompute the reward of every stored row (expert and learner), vectorised."""
+        n = self.buffer_size if self.full else self.pos
+        rounds = self.rounds[:n]
+        expert_rounds = np.full(len(self.expert), EXPERT_ROUND, dtype=np.int32)
+        if self.labels == "sqil":
+            self.rewards[:n] = sqil_rewards(rounds)
+            self.expert_rewards[:] = sqil_rewards(expert_rounds)
+            return
+        if self.kernel == "indicator":
+            n_past = int(((rounds >= 0) & (rounds < self.current_round)).sum())
+            kw = dict(n_expert=len(self.expert), n_past=n_past, weighting=self.weighting, scale=self.reward_scale)
+            self.rewards[:n] = adril_rewards(rounds, self.current_round, **kw).reshape(rounds.shape)
+            self.expert_rewards[:] = adril_rewards(expert_rounds, self.current_round, **kw)
+            return
+        # Gaussian kernel: kernel means over sampled centres of D_E and of the earlier rounds.
+        e_idx = self.rng.choice(len(self.expert), size=min(self.n_centres, len(self.expert)), replace=False)
+        past = np.flatnonzero((rounds >= 0) & (rounds < self.current_round))
+        l_idx = self.rng.choice(past, size=min(self.n_centres, len(past)), replace=False) if len(past) else past
+        rows, envs = np.divmod(l_idx, self.n_envs)
+        learner_centres = self._features(self.observations[rows, envs], self.actions[rows, envs])
+        self._centres = (self._expert_feats[e_idx], learner_centres)
+        self.expert_rewards[:] = self._kernel_rewards(self._expert_feats).numpy()
+        if n:
+            feats = self._features(self.observations[:n].reshape(n * self.n_envs, *self.obs_shape), self.actions[:n].reshape(n * self.n_envs, -1))
+            self.rewards[:n] = self._kernel_rewards(feats).numpy().reshape(n, self.n_envs)
+
+    def _kernel_rewards(self, feats: torch.Tensor) -> torch.Tensor:
+        expert_c, learner_c = self._centres
+        return gaussian_kernel_rewards(feats, expert_c, learner_c, self.bandwidth, scale=1.0)
+
+    def end_round(self) -> None:
+        """Start the next round: the rows so far become earlier rounds' data; relabel all rows."""
+        self.current_round += 1
+        self.relabel()
+
+    # SB3's interface ----------------------------------------------------------------------------
+
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:
+        """Store the learner's step with the current round; the env's reward is replaced by the
+        label (0 for the current round under SQIL and AdRIL's indicator kernel)."""
+        pos = self.pos
+        if self.labels == "adril" and self.kernel == "gaussian":
+            feats = self._features(np.asarray(obs).reshape(self.n_envs, *self.obs_shape), np.asarray(action).reshape(self.n_envs, -1))
+            label = self._kernel_rewards(feats).numpy()
+        else:
+            label = np.zeros(self.n_envs, dtype=np.float32)
+        super().add(obs, next_obs, action, label, done, infos)
+        self.rounds[pos] = self.current_round
+        self.n_steps_added += 1
+        if self.round_length is not None and self.n_steps_added % self.round_length == 0:
+            self.end_round()
+
+    def sample(self, batch_size: int, env=None) -> ReplayBufferSamples:
+        """A batch of expert and learner rows (see ``sampling``) from the buffer's generator."""
+        n_expert, n_learner = len(self.expert), self.n_learner
+        if self.sampling == "balanced" and n_learner > 0:
+            k = int(round(self.expert_fraction * batch_size))
+            e_idx = self.rng.integers(0, n_expert, size=k)
+            l_idx = self.rng.integers(0, n_learner, size=batch_size - k)
+        else:
+            idx = self.rng.integers(0, n_expert + n_learner, size=batch_size)
+            e_idx, l_idx = idx[idx < n_expert], idx[idx >= n_expert] - n_expert
+        return self._gather(e_idx, l_idx, env)
+
+    def _gather(self, e_idx: np.ndarray, l_idx: np.ndarray, env=None) -> ReplayBufferSamples:
+        rows, envs = np.divmod(l_idx, self.n_envs)
+        ex = self.expert
+        obs = np.concatenate([ex.obs[e_idx], self.observations[rows, envs].astype(np.float32)])
+        next_obs = np.concatenate([ex.next_obs[e_idx], self.next_observations[rows, envs].astype(np.float32)])
+        actions = np.concatenate([ex.acts[e_idx], self.actions[rows, envs]])
+        # SB3's rule: a time-limit cut is not a terminal state (handle_timeout_termination).
+        dones = np.concatenate([ex.dones[e_idx], self.dones[rows, envs] * (1 - self.timeouts[rows, envs])])
+        rewards = np.concatenate([self.expert_rewards[e_idx], self.rewards[rows, envs]])
+        data = (
+            self._normalize_obs(obs, env),
+            actions,
+            self._normalize_obs(next_obs, env),
+            dones.reshape(-1, 1),
+            self._normalize_reward(rewards.reshape(-1, 1), env),
+        )
+        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+
+    # checkpoints ---------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that decides later samples and labels (the stored part of the arrays only)."""
+        n = self.buffer_size if self.full else self.pos
+        state = {
+            "pos": self.pos,
+            "full": self.full,
+            "current_round": self.current_round,
+            "n_steps_added": self.n_steps_added,
+            "rng": self.rng.bit_generator.state,
+            "expert_rewards": self.expert_rewards.copy(),
+            "n_expert": len(self.expert),
+        }
+        for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts", "rounds"):
+            state[name] = getattr(self, name)[:n].copy()
+        if self._centres is not None:
+            state["centres"] = self._centres
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if int(state["n_expert"]) != len(self.expert):
+            raise DataError(f"checkpoint has {state['n_expert']} expert rows, the buffer {len(self.expert)}: different demonstrations")
+        n = len(state["rounds"])
+        for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts", "rounds"):
+            getattr(self, name)[:n] = state[name]
+        self.pos, self.full = int(state["pos"]), bool(state["full"])
+        self.current_round, self.n_steps_added = int(state["current_round"]), int(state["n_steps_added"])
+        self.rng.bit_generator.state = state["rng"]
+        self.expert_rewards[:] = state["expert_rewards"]
+        self._centres = state.get("centres", self._centres)
+
+    def stats(self) -> dict[str, float]:
+        """Per-round metrics: the round, row counts and the rewards' spread."""
+        n = self.buffer_size if self.full else self.pos
+        r = self.rewards[:n]
+        return {
+            "round": float(self.current_round),
+            "buffer_learner_rows": float(self.n_learner),
+            "buffer_expert_rows": float(len(self.expert)),
+            "reward_expert": float(self.expert_rewards.mean()),
+            "reward_learner_min": float(r.min()) if n else 0.0,
+            "reward_learner_mean": float(r.mean()) if n else 0.0,
+        }
+
+
+# -- soft Q-learning for discrete actions ---------------------------------------------------------
+
+
+def boltzmann_dqn_policy(temperature: float = 1.0):
+    """An SB3 ``DQNPolicy`` whose stochastic action is a sample of softmax(Q / temperature)
+    (soft Q-learning's policy); deterministic prediction stays the argmax. DQN's epsilon is set
+    to 0 by the learners, so all exploration comes from the Boltzmann policy."""
+    from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
+
+    class BoltzmannQNetwork(QNetwork):
+        def _predict(self, observation, deterministic: bool = True):
+            q = self(observation)
+            if deterministic:
+                return q.argmax(dim=1).reshape(-1)
+            return torch.distributions.Categorical(logits=q / temperature).sample()
+
+    class BoltzmannDQNPolicy(DQNPolicy):
+        def make_q_net(self) -> QNetwork:
+            net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+            return BoltzmannQNetwork(**net_args).to(self.device)
+
+    return BoltzmannDQNPolicy
+
+
+def make_offpolicy_learner(env_id: str, cfg: OffPolicyConfig, seed: int, buffer_kwargs: dict, n_envs: int = 1):
+    """SAC (Box actions) or soft Q-learning DQN (Discrete) on a DummyVecEnv, with
+    ``ImitationReplayBuffer(**buffer_kwargs)`` as the replay buffer and no logger output yet."""
+    from stable_baselines3 import DQN, SAC
+
+    env = make_sb3_vec_env(env_id, n_envs)
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device="cpu", verbose=0)
+    if discrete:
+        lr = LinearSchedule(cfg.dqn_learning_rate) if cfg.lr_schedule == "linear" else cfg.dqn_learning_rate
+        return DQN(
+            boltzmann_dqn_policy(cfg.temperature), env, learning_rate=lr, buffer_size=cfg.buffer_size,
+            learning_starts=cfg.dqn_learning_starts, batch_size=cfg.dqn_batch_size, gamma=cfg.dqn_gamma,
+            train_freq=cfg.dqn_train_freq, target_update_interval=cfg.dqn_target_update_interval,
+            exploration_initial_eps=0.0, exploration_final_eps=0.0,
+            policy_kwargs=dict(net_arch=list(cfg.discrete_hidden)), **kwargs,
+        )
+    lr = LinearSchedule(cfg.learning_rate) if cfg.lr_schedule == "linear" else cfg.learning_rate
+    return SAC(
+        "MlpPolicy", env, learning_rate=lr, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq,
+        gradient_steps=cfg.gradient_steps, ent_coef=cfg.ent_coef,
+        policy_kwargs=dict(net_arch=list(cfg.hidden)), **kwargs,
+    )
+
+
+def make_sb3_vec_env(env_id: str, n_envs: int = 1):
+    """SB3's DummyVecEnv of moma environments, each in SB3's Monitor (episode statistics)."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from moma.envs import make_env
+
+    make_env(env_id).close()  # a clear ConfigError for an unknown id
+    return DummyVecEnv([lambda: Monitor(make_env(env_id)) for _ in range(n_envs)])
+
+
+# -- saving the policy ---------------------------------------------------------------------------
+
+
+def to_moma_policy(model, meta: dict | None = None):
+    """The learner's policy as a ``MomaPolicy`` (one file, one call to load): SAC's actor
+    (tanh of the mean), DQN's Q-network (argmax) or PPO's actor (Gaussian or categorical)."""
+    from stable_baselines3 import DQN, PPO, SAC
+
+    from moma.nets import linear_layers
+    from moma.policies import MomaPolicy
+
+    obs_space, act_space = model.observation_space, model.action_space
+    if isinstance(model, SAC):
+        actor = model.actor
+        layers = linear_layers(actor.latent_pi) + [actor.mu]
+        pol = MomaPolicy(obs_space, act_space, hidden=tuple(layer.out_features for layer in layers[:-1]), activation="relu", head="deterministic", squash="tanh", meta=meta)
+    elif isinstance(model, DQN):
+        layers = linear_layers(model.q_net.q_net)
+        pol = MomaPolicy(obs_space, act_space, hidden=tuple(layer.out_features for layer in layers[:-1]), activation="relu", head="categorical", meta=meta)
+    elif isinstance(model, PPO):
+        policy = model.policy
+        layers = linear_layers(policy.mlp_extractor.policy_net) + [policy.action_net]
+        act_fn = "tanh" if isinstance(policy.activation_fn(), torch.nn.Tanh) else "relu"
+        discrete = isinstance(act_space, gym.spaces.Discrete)
+        pol = MomaPolicy(obs_space, act_space, hidden=tuple(layer.out_features for layer in layers[:-1]), activation=act_fn,
+                         head="categorical" if discrete else "gaussian", squash="none", meta=meta)
+        if not discrete:
+            with torch.no_grad():
+                pol.log_std.copy_(policy.log_std.detach())
+    else:
+        raise TypeError(f"no MomaPolicy conversion for {type(model).__name__}")
+    with torch.no_grad():
+        for target, source in zip(linear_layers(pol.net), layers):
+            target.weight.copy_(source.weight)
+            target.bias.copy_(source.bias)
+    pol.eval()
+    return pol
+
+
+# -- checkpoints ---------------------------------------------------------------------------------
+
+
+def rng_state(model) -> dict[str, Any]:
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+        "action_space": model.action_space.np_random.bit_generator.state if model.action_space.np_random is not None else None,
+    }
+
+
+def set_rng_state(model, state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if state["action_space"] is not None:
+        model.action_space.np_random.bit_generator.state = state["action_space"]
+
+
+def model_state(model) -> dict[str, Any]:
+    """SB3 learner state: every module and optimiser SB3 itself saves, its tensors (SAC's
+    log_ent_coef), the counters that decide later updates, and the replay buffer when it has one."""
+    from stable_baselines3.common.save_util import recursive_getattr
+
+    names, tensors = model._get_torch_save_params()
+    state = {
+        "modules": {n: recursive_getattr(model, n).state_dict() for n in names},
+        "tensors": {n: recursive_getattr(model, n).detach().clone() for n in (tensors or [])},
+        "counters": {n: getattr(model, n) for n in _COUNTERS if hasattr(model, n)},
+        "ep_info": list(model.ep_info_buffer or []),
+        "rng": rng_state(model),
+    }
+    buffer = getattr(model, "replay_buffer", None)
+    if isinstance(buffer, ImitationReplayBuffer):
+        state["buffer"] = buffer.state_dict()
+    return state
+
+
+def load_model_state(model, state: dict[str, Any]) -> None:
+    from stable_baselines3.common.save_util import recursive_getattr
+
+    for name, sd in state["modules"].items():
+        recursive_getattr(model, name).load_state_dict(sd)
+    for name, value in state["tensors"].items():
+        with torch.no_grad():
+            recursive_getattr(model, name).copy_(value)
+    for name, value in state["counters"].items():
+        setattr(model, name, value)
+    if "buffer" in state:
+        model.replay_buffer.load_state_dict(state["buffer"])
+    set_rng_state(model, state["rng"])
+
+
+# -- the training loop ---------------------------------------------------------------------------
+
+
+def boundary_seed(seed: int, index: int) -> int:
+    """Seed of the training envs' reset at checkpoint ``index`` (0: the start of the run)."""
+    return int(seed) * 1_000_003 + 7919 * int(index)
+
+
+class OnlineCallback(BaseCallback):
+    """Evaluation and checkpoints every ``eval_freq`` environment steps, at the start of a
+    rollout (after SB3's updates), plus progress; ``extra_state``/``load_extra`` carry the
+    learner's own state (GAIL's discriminator) through checkpoints."""
+
+    def __init__(self, ctx, spec, cfg, eval_fn: Callable[[], list[float]], extra_state=None, load_extra=None, advance=None):
+        super().__init__(verbose=0)
+        self.ctx, self.spec, self.cfg = ctx, spec, cfg
+        self.eval_fn, self.extra_state, self.load_extra = eval_fn, extra_state, load_extra
+        self.advance = advance or (lambda n=1: None)
+        self.next_eval = 0
+        self.index = 0  # checkpoints taken
+        self.last_eval_step = -1
+        self.restored_ep_info: list | None = None
+        self.t0 = time.time()
+        self.steps_at_start = 0
+
+    def state(self) -> dict[str, Any]:
+        return {"next_eval": self.next_eval, "index": self.index, "last_eval_step": self.last_eval_step}
+
+    def load(self, state: dict[str, Any]) -> None:
+        self.next_eval, self.index, self.last_eval_step = int(state["next_eval"]), int(state["index"]), int(state["last_eval_step"])
+
+    def _on_training_start(self) -> None:
+        if self.restored_ep_info is not None:
+            self.model.ep_info_buffer.extend(self.restored_ep_info)
+        self.t0, self.steps_at_start = time.time(), self.model.num_timesteps
+
+    def _on_rollout_start(self) -> None:
+        if self.model.num_timesteps >= self.next_eval:
+            self.evaluate(self.next_eval)
+            self.next_eval += self.cfg.eval_freq
+            self.checkpoint()
+
+    def _on_step(self) -> bool:
+        self.advance(self.training_env.num_envs)
+        return True
+
+    def evaluate(self, nominal_step: int) -> dict[str, float]:
+        steps = self.model.num_timesteps
+        returns = self.eval_fn()
+        elapsed = time.time() - self.t0
+        sps = (steps - self.steps_at_start) / elapsed if elapsed > 0 else float("nan")
+        # The point goes at the nominal step (a multiple of eval_freq, shared by every seed);
+        # env_steps says where SB3's rollout boundary actually was (at most train_freq later).
+        point = self.ctx.record_eval(nominal_step, returns, env_steps=steps, steps_per_s=sps)
+        buffer = getattr(self.model, "replay_buffer", None)
+        if isinstance(buffer, ImitationReplayBuffer):
+            self.ctx.logger.log(steps, buffer.stats())
+        print(f"[{self.spec.algorithm} {self.spec.env} seed {self.spec.seed}] step {steps}: "
+              f"J = {point['mean']:.1f} +- {point['se']:.1f} ({len(returns)} episodes, {sps:.0f} env steps/s)", flush=True)
+        self.last_eval_step = steps
+        return point
+
+    def checkpoint(self) -> None:
+        """Save the whole state, then reset the training envs with the boundary's seed."""
+        self.index += 1
+        state = {
+            "model": model_state(self.model),
+            "callback": self.state(),
+            "extra": self.extra_state() if self.extra_state else None,
+        }
+        self.ctx.save_checkpoint(state)
+        reset_training_envs(self.model, boundary_seed(self.spec.seed, self.index))
+
+
+def reset_training_envs(model, seed: int) -> None:
+    env = model.get_env()
+    env.seed(seed)
+    model._last_obs = env.reset()
+    model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
+
+
+def run_learner(model, spec, cfg, ctx, *, extra_state=None, load_extra=None, callbacks=(), log_interval: int = 1, progress: bool | None = None) -> dict[str, float]:
+    """Train ``model`` (an SB3 algorithm) for ``cfg.total_timesteps`` env steps with evaluation
+    and checkpoints every ``cfg.eval_freq``; resume from the run's checkpoint when there is one.
+    ``callbacks``: the learner's own SB3 callbacks (GAIL's discriminator steps), run after ours.
+    Saves the final policy and returns the final metrics."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from moma.console import progress_bar
+    from moma.evaluation import DEFAULT_EVAL_SEED, evaluate
+
+    model.set_logger(ctx.logger.sb3_logger())
+
+    def eval_fn() -> list[float]:
+        # The same seeded episodes at every point of the curve (and for every learner).
+        return list(evaluate(model, spec.env, n_episodes=cfg.eval_episodes, seed=DEFAULT_EVAL_SEED + spec.seed).returns)
+
+    state = ctx.load_checkpoint()
+    show = sys.stdout.isatty() if progress is None else progress
+    with progress_bar(f"{spec.algorithm} {spec.env}", cfg.total_timesteps, enabled=show) as advance:
+        callback = OnlineCallback(ctx, spec, cfg, eval_fn, extra_state=extra_state, load_extra=load_extra, advance=advance)
+        if state is not None:
+            load_model_state(model, state["model"])
+            callback.load(state["callback"])
+            callback.restored_ep_info = state["model"]["ep_info"]
+            if load_extra is not None and state.get("extra") is not None:
+                load_extra(state["extra"])
+            reset_training_envs(model, boundary_seed(spec.seed, callback.index))
+            advance(model.num_timesteps)
+            print(f"[{spec.algorithm}] resumed at step {model.num_timesteps} (checkpoint {callback.index})", flush=True)
+        remaining = cfg.total_timesteps - model.num_timesteps
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=CallbackList([callback, *callbacks]), log_interval=log_interval, reset_num_timesteps=False)
+        if callback.last_eval_step != model.num_timesteps:
+            callback.evaluate(cfg.total_timesteps)  # the end of the curve
+    evals = _read_evals(ctx)
+    policy = to_moma_policy(model, meta={"algorithm": spec.algorithm, "env_id": spec.env, "seed": spec.seed})
+    policy.save(ctx.run_dir / "policy.zip")
+    ctx.save_policy({"config": policy.config(), "state_dict": policy.state_dict()})
+    final = evals[-1]
+    out = {"final_return": float(final["mean"]), "final_return_se": float(final["se"]), "env_steps": float(model.num_timesteps)}
+    out["best_return"] = float(max(e["mean"] for e in evals))
+    return out
+
+
+def _read_evals(ctx) -> list[dict]:
+    from moma.experiments import store as S
+    from moma.logging import read_jsonl
+
+    return read_jsonl(ctx.run_dir / S.EVALS)
+
+
+# -- the command line ----------------------------------------------------------------------------
+
+
+def add_common_cli(parser, algorithm: str, default_steps: int) -> None:
+    """The options every online learner's ``moma train`` parser has."""
+    from pathlib import Path
+
+    parser.add_argument("--env", required=True, help="environment id, e.g. HalfCheetahBulletEnv-v0 (moma envs lists them)")
+    parser.add_argument("--demos", required=True, help="demonstrations file (moma's .npz, or the paper's with --trusted)")
+    parser.add_argument("--trusted", action="store_true", help="allow pickle-based demo files (the paper's); only for files you trust")
+    parser.add_argument("--n-trajs", type=int, default=None, help="use the first K expert trajectories (default: the config's, 5)")
+    parser.add_argument("--steps", type=int, default=None, help=f"environment steps (default {default_steps:,})")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--eval-every", type=int, default=None, help="environment steps between evaluations (default 25,000)")
+    parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation (default 10)")
+    parser.add_argument("--out", type=Path, default=Path("runs") / "online", help="store folder; the run gets a folder of its own in it (default runs/online); run the same command again to resume")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override any config field (JSON value), e.g. --set sampling='\"balanced\"'; repeatable")
+
+
+def run_cli(args, algorithm: str, extra_overrides: dict[str, Any]) -> int:
+    """Build the RunSpec from the options and run it in this process through the sweep runner's
+    store (so that a second call with the same options resumes or skips the run)."""
+    import json
+
+    from moma.console import console
+    from moma.experiments import RunSpec, Store
+    from moma.experiments.runner import execute_job, make_job
+
+    overrides: dict[str, Any] = {}
+    if args.steps is not None:
+        overrides["total_timesteps"] = args.steps
+    if args.eval_every is not None:
+        overrides["eval_freq"] = args.eval_every
+    if args.eval_episodes is not None:
+        overrides["eval_episodes"] = args.eval_episodes
+    overrides.update({k: v for k, v in extra_overrides.items() if v is not None})
+    for item in args.set:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
+        key, value = item.split("=", 1)
+        try:
+            overrides[key] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[key] = value
+    spec = RunSpec(algorithm, args.env, seed=args.seed, data=str(args.demos), n_trajectories=args.n_trajs, overrides=overrides, trusted=args.trusted)
+    torch.set_num_threads(1)
+    store = Store(args.out)
+    outcome = execute_job(make_job(spec, store, num_threads=1, capture=False))
+    run_dir = store.run_dir(spec.run_id)
+    if outcome["state"] == "failed":
+        console.print(f"[red]{algorithm} failed[/]: {outcome['error']} (log: {run_dir / 'log.txt'})")
+        return 1
+    if outcome.get("skipped"):
+        console.print(f"{algorithm}: run {spec.run_id} is already complete in {run_dir}")
+        return 0
+    metrics = outcome.get("metrics", {})
+    console.print(f"[bold green]{algorithm} done[/]: {', '.join(f'{k}={v:.4g}' for k, v in metrics.items())}; run folder {run_dir} (policy.zip, evals.jsonl, metrics.csv, TensorBoard)")
+    return 0
+
