@@ -157,7 +157,7 @@ def pendulum_demos(tmp_path_factory):
     from moma.envs import make_env
 
     env = make_env("Pendulum-v1")
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(12345)  # not the learner's seed: its first random actions differ
     trajs = []
     for k in range(2):
         obs, _ = env.reset(seed=k)
