@@ -1,0 +1,269 @@
+"""DAeQuIL: DAgger with on-policy Q moments (supplementary B.3; Tables 12 and 14).
+
+Every round, like DAgger, rolls out the current policy and asks the expert to label the visited
+states. Then, instead of regressing the labels:
+
+1. a fresh discriminator f_i is fit as a best response on round i's states,
+   f_i = argmax_f E_s[f(m(s, pi_i(s))) - f(m(s, pi_E(s)))] with a gradient penalty (target 0,
+   weight 5) at the expert and the learner points, 1e3 Adam steps;
+2. the policy takes a follow-the-regularised-leader step: it minimises
+   sum_i E_{s in round i}[f_i(m(s, pi(s)))] + bc_scale * l_BC(round 0's expert data),
+   every round's discriminator kept (frozen) and all of them evaluated batched.
+
+m(s, a) are the user's moments (``moma.algorithms.moments``): (s, a) by default, action
+probabilities for discrete actions; on the forest the crash indicator, the state and
+|proposed heading - current heading|. Because f compares moments rather than actions, a learner
+can match "large heading change when a tree is ahead" by swerving either way, which is how it gets
+through the forest where DAgger's mean action flies into the first tree.
+
+    moma train daequil --env moma/Forest-v0 --rounds 10 --trajs-per-round 10 --seed 0
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from moma.algorithms.interactive import (
+    Aggregate,
+    RoundData,
+    action_representation,
+    check_common_config,
+    expert_representation,
+    finish_run,
+    make_learner_policy,
+    register_algorithm_cli,
+    resolve_config,
+    resolve_expert,
+    run_rounds,
+    seed_all,
+)
+from moma.algorithms.moments import CRASH_MODES, ForestMoments, MomentMap, StateActionMoments
+from moma.errors import ConfigError
+from moma.game.onq import bc_cross_entropy, bc_mse, discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
+from moma.nets import mlp
+from moma.seeding import torch_generator
+
+
+@dataclass(frozen=True)
+class Config:
+    """DAeQuIL's hyperparameters: the paper's LunarLander values (Table 12); see ``PRESETS``."""
+
+    expert: str = field(default="auto", metadata={"help": "expert: auto (paper expert; forest demonstrator on the forest), paper, forest or a zip"})
+    rounds: int = field(default=10, metadata={"help": "rounds, round 0 rolling out the expert (Section 6: 10)"})
+    trajs_per_round: int = field(default=10, metadata={"help": "trajectories rolled out per round (Appendix D: 10)"})
+    beta: float = field(default=0.0, metadata={"help": "expert mixture: round i executes the expert's action w.p. beta**i (0: pure learner)"})
+    pi_steps: int = field(default=3_000, metadata={"help": "policy gradient steps per round (Table 12: 3e3; Table 14: 2e3 on the forest)"})
+    f_steps: int = field(default=1_000, metadata={"help": "discriminator gradient steps per round (Tables 12 and 14: 1e3)"})
+    batch_size: int = field(default=32, metadata={"help": "minibatch size, per round for the policy (Tables 12 and 14: 32)"})
+    lr: float = field(default=3e-4, metadata={"help": "policy Adam learning rate (Appendix D: 3e-4)"})
+    f_lr: float = field(default=3e-4, metadata={"help": "discriminator Adam learning rate (Appendix D: 3e-4)"})
+    hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "policy hidden sizes (Appendix D: two layers of 64)"})
+    f_hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "discriminator hidden sizes (Appendix D: 64; 32 on the forest)"})
+    activation: str = field(default="relu", metadata={"help": "hidden activation of both networks: relu, tanh or elu"})
+    gp_weight: float = field(default=5.0, metadata={"help": "f gradient penalty weight (Tables 12 and 14: 5)"})
+    gp_target: float = field(default=0.0, metadata={"help": "f gradient penalty target (Tables 12 and 14: 0)"})
+    bc_scale: float = field(default=1.0, metadata={"help": "scale of the BC term on round 0's expert data (Table 12: 1; Table 14: 5e-2)"})
+    bc_loss: str = field(default="auto", metadata={"help": "BC loss: auto (ce for discrete, mse for continuous), ce or mse"})
+    moments: str = field(default="auto", metadata={"help": "moments m(s, a): auto (forest on the forest, else state-action), state-action or forest"})
+    forest_crash: str = field(default="soft", metadata={"help": "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)"})
+    discriminator_obs: str = field(default="full", metadata={"help": "states f reads: full (info['full_obs'] where the env has it) or learner"})
+    max_samples: int | None = field(default=None, metadata={"help": "cap on the aggregated samples (oldest dropped first; none: no cap)"})
+    warm_start: bool = field(default=True, metadata={"help": "keep training the same policy across rounds (false: re-initialise every round)"})
+    normalize_obs: bool = field(default=True, metadata={"help": "normalise the policy's observations with round 0's mean and std"})
+    eval_episodes: int = field(default=10, metadata={"help": "evaluation episodes after every round"})
+
+    def __post_init__(self):
+        check_common_config(self, "daequil")
+        checks = [
+            (self.pi_steps >= 0, "pi_steps", "at least 0"),
+            (self.f_steps >= 0, "f_steps", "at least 0"),
+            (self.f_lr > 0, "f_lr", "positive"),
+            (len(self.f_hidden) >= 1 and all(int(h) >= 1 for h in self.f_hidden), "f_hidden", "a list of positive sizes"),
+            (self.gp_weight >= 0, "gp_weight", "at least 0"),
+            (self.bc_scale >= 0, "bc_scale", "at least 0"),
+            (self.bc_loss in ("auto", "ce", "mse"), "bc_loss", "auto, ce or mse"),
+            (self.moments in ("auto", "state-action", "forest"), "moments", "auto, state-action or forest"),
+            (self.forest_crash in CRASH_MODES, "forest_crash", " or ".join(CRASH_MODES)),
+            (self.discriminator_obs in ("full", "learner"), "discriminator_obs", "full or learner"),
+        ]
+        for ok, name, expected in checks:
+            if not ok:
+                raise ConfigError(f"daequil: {name} must be {expected}, got {getattr(self, name)!r}")
+
+
+#: Environment presets: the forest's values (Table 14, and Appendix D's discriminator of 32).
+PRESETS = {"moma/Forest-v0": {"pi_steps": 2_000, "bc_scale": 5e-2, "f_hidden": (32, 32)}}
+
+
+def config_for(env_id: str, **overrides) -> Config:
+    """The paper's config for ``env_id`` (its preset applied), then ``overrides``."""
+    return resolve_config(Config, env_id, PRESETS, overrides)
+
+
+def make_moments(cfg: Config, env_id: str, obs_dim: int, act_dim: int) -> MomentMap:
+    kind = cfg.moments if cfg.moments != "auto" else ("forest" if env_id == "moma/Forest-v0" else "state-action")
+    if kind == "forest":
+        if cfg.forest_crash not in CRASH_MODES:
+            raise ConfigError(f"daequil: forest_crash must be one of {CRASH_MODES}, got {cfg.forest_crash!r}")
+        return ForestMoments(crash=cfg.forest_crash)
+    if kind == "state-action":
+        return StateActionMoments(obs_dim, act_dim)
+    raise ConfigError(f"daequil: moments must be auto, state-action or forest, got {cfg.moments!r}")
+
+
+class DAeQuIL:
+    """DAeQuIL's two players; ``update(aggregate, round)`` fits f_round, then steps the policy.
+
+    ``moments``: a moment map (``moma.algorithms.moments``); default from the config.
+    ``discriminators``: round -> its frozen f_i (kept for every round).
+    """
+
+    def __init__(self, cfg: Config, env_id: str, first: RoundData, seed: int = 0, moments: MomentMap | None = None):
+        self.cfg, self.env_id = cfg, env_id
+        self.policy = make_learner_policy(cfg, env_id, first)
+        discrete = self.policy.head == "categorical"
+        bc = cfg.bc_loss if cfg.bc_loss != "auto" else ("ce" if discrete else "mse")
+        if bc not in ("ce", "mse") or (bc == "ce") != discrete:
+            raise ConfigError(f"daequil: bc_loss {cfg.bc_loss!r} does not fit the {self.policy.head} policy of {env_id}")
+        self.bc = bc
+        m_obs_dim = first.moment_obs(cfg.discriminator_obs).reshape(len(first), -1).shape[1]
+        self.moments = moments or make_moments(cfg, env_id, m_obs_dim, self.policy.act_dim)
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
+        self.generator = torch_generator(seed)
+        self.seed = seed
+        self.discriminators: dict[int, torch.nn.Sequential] = {}
+
+    # -- the discriminator's best response on one round ----------------------------------------------
+    def new_discriminator(self, round_index: int) -> torch.nn.Sequential:
+        with torch.random.fork_rng():  # f_i's initial weights: from the seed and the round, global RNG untouched
+            torch.manual_seed(self.seed * 1_000 + round_index)
+            return mlp(self.moments.dim, 1, tuple(self.cfg.f_hidden), self.cfg.activation)
+
+    def round_moments(self, data: RoundData) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(learner obs, moment obs, expert moments) of a round, as tensors."""
+        obs = torch.as_tensor(data.obs, dtype=torch.float32)
+        m_obs = torch.as_tensor(data.moment_obs(self.cfg.discriminator_obs), dtype=torch.float32).reshape(len(data), -1)
+        expert_m = self.moments(m_obs, expert_representation(self.policy, data.expert_actions)).detach()
+        return obs, m_obs, expert_m
+
+    def fit_discriminator(self, data: RoundData) -> tuple[torch.nn.Sequential, dict[str, float]]:
+        """f_i = argmax E[f(m(s, pi_i(s))) - f(m(s, pi_E(s)))] - penalty on round i's states."""
+        obs, m_obs, expert_m = self.round_moments(data)
+        with torch.no_grad():
+            learner_m = self.moments(m_obs, action_representation(self.policy, obs))
+        f = self.new_discriminator(data.round)
+        opt = torch.optim.Adam(f.parameters(), lr=self.cfg.f_lr)
+        totals: dict[str, float] = {}
+        for _ in range(self.cfg.f_steps):
+            idx = torch.randint(len(obs), (self.cfg.batch_size,), generator=self.generator)
+            loss, metrics = discriminator_loss(f, learner_m[idx], expert_m[idx], self.cfg.gp_weight, self.cfg.gp_target)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            for k, v in metrics.items():
+                totals[k] = totals.get(k, 0.0) + float(v)
+        with torch.no_grad():  # the best response's payoff on the whole round, after fitting
+            gap = (f(learner_m).mean() - f(expert_m).mean()).item()
+        f.requires_grad_(False)
+        return f, {**{k: v / max(self.cfg.f_steps, 1) for k, v in totals.items()}, "f_gap_round": gap}
+
+    # -- the policy's FTRL step -----------------------------------------------------------------------
+    def bc_loss(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        raw = self.policy(self.policy.prepare(obs))
+        if self.bc == "ce":
+            return bc_cross_entropy(raw, actions)
+        target = self.policy.scaler.to_unit(actions) if self.policy.scaler is not None else actions
+        return bc_mse(self.policy.unit_action(raw), target)
+
+    def policy_loss(self, batches: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]], layers, bc_obs, bc_actions):
+        """The FTRL loss on one batch per round: ``batches[k] = (obs, moment obs, expert moments)``
+        of round k's samples (equal batch sizes), ``layers`` the rounds' stacked discriminators."""
+        k, b = len(batches), len(batches[0][0])
+        obs = torch.cat([o for o, _, _ in batches])
+        m_obs = torch.cat([m for _, m, _ in batches])
+        expert_m = torch.stack([e for _, _, e in batches])
+        learner_m = self.moments(m_obs, action_representation(self.policy, obs)).reshape(k, b, -1)
+        f_learner = stacked_mlp(layers, learner_m, self.cfg.activation).squeeze(-1)
+        f_expert = stacked_mlp(layers, expert_m, self.cfg.activation).squeeze(-1)
+        return ftrl_policy_loss(f_learner, f_expert, self.bc_loss(bc_obs, bc_actions), self.cfg.bc_scale)
+
+    def update(self, aggregate: Aggregate, round_index: int) -> dict[str, float]:
+        if not self.cfg.warm_start and round_index > 0:
+            for module in self.policy.net.modules():
+                if hasattr(module, "reset_parameters"):
+                    module.reset_parameters()
+            self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=self.cfg.lr)
+        self.policy.eval()
+        f, f_metrics = self.fit_discriminator(aggregate.get(round_index))
+        self.discriminators[round_index] = f
+        rounds = [r for r in aggregate.round_ids if r in self.discriminators]
+        for r in list(self.discriminators):  # rounds dropped by the cap take their f with them
+            if r not in aggregate.round_ids:
+                del self.discriminators[r]
+        layers = stack_mlps([self.discriminators[r] for r in rounds])
+        per_round = [self.round_moments(aggregate.get(r)) for r in rounds]
+        first = aggregate.rounds[0]
+        bc_obs = torch.as_tensor(first.obs, dtype=torch.float32)
+        bc_actions = torch.as_tensor(first.expert_actions)
+        bc_actions = bc_actions.long() if self.bc == "ce" else bc_actions.float().reshape(len(bc_actions), -1)
+        totals: dict[str, float] = {}
+        bs = self.cfg.batch_size
+        for _ in range(self.cfg.pi_steps):
+            batches = []
+            for obs, m_obs, expert_m in per_round:
+                idx = torch.randint(len(obs), (bs,), generator=self.generator)
+                batches.append((obs[idx], m_obs[idx], expert_m[idx]))
+            j = torch.randint(len(bc_obs), (bs,), generator=self.generator)
+            loss, metrics = self.policy_loss(batches, layers, bc_obs[j], bc_actions[j])
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            for k, v in metrics.items():
+                totals[k] = totals.get(k, 0.0) + float(v)
+        self.policy.eval()
+        return {**f_metrics, **{k: v / max(self.cfg.pi_steps, 1) for k, v in totals.items()},
+                "discriminators": float(len(rounds))}
+
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "generator": self.generator.get_state(),
+                "discriminators": {r: f.state_dict() for r, f in self.discriminators.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.discriminators = {}
+        for r, sd in state["discriminators"].items():
+            f = mlp(self.moments.dim, 1, tuple(self.cfg.f_hidden), self.cfg.activation)
+            f.load_state_dict(sd)
+            f.requires_grad_(False)
+            self.discriminators[int(r)] = f
+
+
+def train(env_id: str, cfg: Config | None = None, seed: int = 0, expert=None, moments: MomentMap | None = None,
+          ctx=None, progress: bool = True, log=print):
+    """Run DAeQuIL on ``env_id``; returns ``RoundsResult`` (policy, J per round, the aggregate,
+    the trainer with its discriminators). ``moments``: a moment map (default from the config)."""
+    from moma.algorithms.interactive import as_interactive_expert
+
+    cfg = cfg or config_for(env_id)
+    seed_all(seed)
+    labeler = resolve_expert(cfg.expert, env_id) if expert is None else as_interactive_expert(expert, env_id)
+    return run_rounds(lambda first: DAeQuIL(cfg, env_id, first, seed, moments), cfg, env_id, labeler, seed, ctx=ctx,
+                      progress=progress, log=log)
+
+
+def train_run(spec, ctx) -> dict[str, float]:
+    """The experiment runner's entry point (``moma.experiments``): J after every round."""
+    torch.set_num_threads(ctx.num_threads or 1)
+    cfg = ctx.config(config_for(spec.env))
+    result = train(spec.env, cfg, seed=spec.seed, ctx=ctx, progress=False, log=ctx.log.info)
+    return finish_run(result, ctx)
+
+
+def register_cli(subparsers) -> None:
+    register_algorithm_cli(subparsers, "daequil", Config, "DAeQuIL: DAgger with on-policy Q moments, a discriminator per round and an FTRL policy step (supplementary B.3; Tables 12 and 14).", PRESETS)

@@ -1,0 +1,156 @@
+"""DAgger (Ross, Gordon and Bagnell 2011), as the paper runs it (Tables 13 and 15).
+
+Round 0 rolls out the expert; every later round rolls out the current policy (optionally mixed
+step by step with the expert, beta_i = beta ** i), asks the expert to label every visited state,
+adds the round to the aggregate and retrains the policy by supervised learning on all of it
+(cross-entropy for discrete actions, MSE for continuous ones). J is measured after every round.
+
+On the forest, regressing the demonstrator's two-sided swerves with MSE gives their mean, which is
+straight ahead: the failure the paper shows (Figure 4, centre). DAeQuIL's moments fix it.
+
+    moma train dagger --env moma/LunarLanderTruncated-v3 --rounds 10 --trajs-per-round 10 --seed 0
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from moma.algorithms.interactive import (
+    Aggregate,
+    RoundData,
+    check_common_config,
+    finish_run,
+    make_learner_policy,
+    register_algorithm_cli,
+    resolve_config,
+    resolve_expert,
+    run_rounds,
+    seed_all,
+)
+from moma.errors import ConfigError
+from moma.game.onq import bc_cross_entropy, bc_mse
+from moma.seeding import torch_generator
+
+
+@dataclass(frozen=True)
+class Config:
+    """DAgger's hyperparameters: the paper's LunarLander values (Table 13); see ``PRESETS``."""
+
+    expert: str = field(default="auto", metadata={"help": "expert: auto (paper expert; forest demonstrator on the forest), paper, forest or a zip"})
+    rounds: int = field(default=10, metadata={"help": "rounds, round 0 rolling out the expert (Section 6: 10)"})
+    trajs_per_round: int = field(default=10, metadata={"help": "trajectories rolled out per round (Appendix D: 10)"})
+    beta: float = field(default=0.0, metadata={"help": "expert mixture: round i executes the expert's action w.p. beta**i (0: pure learner)"})
+    steps: int = field(default=10_000, metadata={"help": "gradient steps per round (Table 13: 1e4; Table 15: 5e3 on the forest)"})
+    batch_size: int = field(default=32, metadata={"help": "minibatch size (Tables 13 and 15: 32)"})
+    lr: float = field(default=3e-4, metadata={"help": "Adam learning rate (Appendix D: 3e-4)"})
+    hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "policy hidden sizes (Appendix D: two layers of 64)"})
+    activation: str = field(default="relu", metadata={"help": "hidden activation: relu, tanh or elu"})
+    loss: str = field(default="auto", metadata={"help": "supervised loss: auto (ce for discrete, mse for continuous), ce or mse"})
+    max_samples: int | None = field(default=None, metadata={"help": "cap on the aggregated samples (oldest dropped first; none: no cap)"})
+    warm_start: bool = field(default=True, metadata={"help": "keep training the same network across rounds (false: re-initialise every round)"})
+    normalize_obs: bool = field(default=True, metadata={"help": "normalise observations with round 0's mean and std"})
+    eval_episodes: int = field(default=10, metadata={"help": "evaluation episodes after every round"})
+
+    def __post_init__(self):
+        check_common_config(self, "dagger")
+        if self.steps < 0:
+            raise ConfigError(f"dagger: steps must be at least 0, got {self.steps}")
+        if self.loss not in ("auto", "ce", "mse"):
+            raise ConfigError(f"dagger: loss must be auto, ce or mse, got {self.loss!r}")
+
+
+#: Environment presets: the forest's values (Table 15).
+PRESETS = {"moma/Forest-v0": {"steps": 5_000}}
+
+
+def config_for(env_id: str, **overrides) -> Config:
+    """The paper's config for ``env_id`` (its preset applied), then ``overrides``."""
+    return resolve_config(Config, env_id, PRESETS, overrides)
+
+
+class DAgger:
+    """The supervised learner of DAgger: ``update(aggregate, round)`` retrains on every round."""
+
+    def __init__(self, cfg: Config, env_id: str, first: RoundData, seed: int = 0):
+        self.cfg, self.env_id = cfg, env_id
+        self.policy = make_learner_policy(cfg, env_id, first)
+        loss = cfg.loss if cfg.loss != "auto" else ("ce" if self.policy.head == "categorical" else "mse")
+        if loss not in ("ce", "mse") or (loss == "ce") != (self.policy.head == "categorical"):
+            raise ConfigError(f"dagger: loss {cfg.loss!r} does not fit the {self.policy.head} policy of {env_id} (ce: discrete, mse: continuous)")
+        self.loss = loss
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
+        self.generator = torch_generator(seed)
+        self.steps_done = 0
+
+    def supervised_loss(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        raw = self.policy(self.policy.prepare(obs))
+        if self.loss == "ce":
+            loss = bc_cross_entropy(raw, actions)
+            return loss, {"pi_loss": loss.detach(), "accuracy": (raw.argmax(-1) == actions.long()).float().mean()}
+        # MSE in the policy's unit action space ([-1, 1]: the env's bounds rescaled)
+        target = self.policy.scaler.to_unit(actions) if self.policy.scaler is not None else actions
+        loss = bc_mse(self.policy.unit_action(raw), target)
+        return loss, {"pi_loss": loss.detach()}
+
+    def update(self, aggregate: Aggregate, round_index: int) -> dict[str, float]:
+        if not self.cfg.warm_start and round_index > 0:
+            for module in self.policy.net.modules():
+                if hasattr(module, "reset_parameters"):
+                    module.reset_parameters()
+            self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=self.cfg.lr)
+        data = aggregate.concatenated()
+        obs = torch.as_tensor(data["obs"], dtype=torch.float32)
+        actions = torch.as_tensor(data["expert_actions"])
+        actions = actions.long() if self.loss == "ce" else actions.float().reshape(len(actions), -1)
+        totals: dict[str, float] = {}
+        self.policy.train()
+        for step in range(self.cfg.steps):
+            idx = torch.randint(len(obs), (self.cfg.batch_size,), generator=self.generator)
+            loss, metrics = self.supervised_loss(obs[idx], actions[idx])
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            for k, v in metrics.items():
+                totals[k] = totals.get(k, 0.0) + float(v)
+        self.policy.eval()
+        self.steps_done += self.cfg.steps
+        return {k: v / self.cfg.steps for k, v in totals.items()}
+
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "generator": self.generator.get_state(), "steps_done": self.steps_done}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.steps_done = int(state["steps_done"])
+
+
+def train(env_id: str, cfg: Config | None = None, seed: int = 0, expert=None, ctx=None, progress: bool = True, log=print):
+    """Run DAgger on ``env_id``; returns ``RoundsResult`` (policy, J per round, the aggregate).
+
+    expert: an ``InteractiveExpert`` or anything ``as_interactive_expert`` takes (default: the
+    config's ``expert``)."""
+    from moma.algorithms.interactive import as_interactive_expert
+
+    cfg = cfg or config_for(env_id)
+    seed_all(seed)
+    labeler = resolve_expert(cfg.expert, env_id) if expert is None else as_interactive_expert(expert, env_id)
+    return run_rounds(lambda first: DAgger(cfg, env_id, first, seed), cfg, env_id, labeler, seed, ctx=ctx,
+                      progress=progress, log=log)
+
+
+def train_run(spec, ctx) -> dict[str, float]:
+    """The experiment runner's entry point (``moma.experiments``): J after every round."""
+    torch.set_num_threads(ctx.num_threads or 1)
+    cfg = ctx.config(config_for(spec.env))
+    result = train(spec.env, cfg, seed=spec.seed, ctx=ctx, progress=False, log=ctx.log.info)
+    return finish_run(result, ctx)
+
+
+def register_cli(subparsers) -> None:
+    register_algorithm_cli(subparsers, "dagger", Config, "DAgger: roll out, ask the expert, aggregate, retrain (Ross et al. 2011; Tables 13 and 15).", PRESETS)

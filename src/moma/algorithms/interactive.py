@@ -1,0 +1,587 @@
+"""What DAgger and DAeQuIL share: an expert to ask, rounds of data, the round loop, checkpoints.
+
+Interactive imitation (the on-policy Q family of the paper) alternates rounds:
+
+1. roll out the current policy (round 0: the expert; later rounds: the learner, optionally mixed
+   step by step with the expert with probability beta_i = beta ** i, Ross et al. 2011);
+2. ask the expert what it would have done in every visited state (``InteractiveExpert.label``);
+3. keep the round's states, the learner's actions there and the expert's labels together
+   (``RoundData``), aggregated over rounds (``Aggregate``, with an optional cap);
+4. let the algorithm update its policy on the aggregate (DAgger: supervised learning; DAeQuIL: a
+   fresh discriminator, then a follow-the-regularised-leader step), and evaluate it.
+
+The expert may read more than the learner: on the truncated LunarLander the learner sees 6 dims and
+the paper's expert 8 (``info["full_obs"]``); rounds keep both (``RoundData.full_obs``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import time
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Protocol, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from moma.errors import ConfigError, DataError
+
+#: Environment seeds of the rounds' rollouts: far from the evaluation seeds (1e6 + k) and from the
+#: demonstration seeds (0, 1, ...), so a learner is never scored on the episodes it trained on.
+ROLLOUT_SEED_STRIDE = 10_000_000
+
+
+# -- the interactive expert ----------------------------------------------------------------------
+
+@runtime_checkable
+class InteractiveExpert(Protocol):
+    """Anything that labels a batch of states with the expert's actions.
+
+    reads: which observation the expert takes: None for the learner's own, ``"full_obs"`` for
+    ``info["full_obs"]`` (an expert that sees the full state while the learner sees part of it).
+    label(obs, rng): obs (n, *expert_obs_shape) -> actions (n, *action_shape) (discrete: (n,)
+    integers). A stochastic expert draws from ``rng``.
+    """
+
+    reads: str | None
+
+    def label(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray: ...
+
+
+class ExpertLabeler:
+    """An ``InteractiveExpert`` (and an actor for rollouts) around any expert.
+
+    Accepts moma's ``Expert`` (``act``: the paper's zips, moma policies, the forest demonstrator),
+    SB3 models (``predict``) and plain callables ``obs_batch -> actions``. ``deterministic`` is
+    passed on to experts that take it (the paper's experts act greedily, as in their demos).
+    """
+
+    def __init__(self, expert: Any, reads: str | None = None, deterministic: bool = True, name: str | None = None):
+        if not (hasattr(expert, "act") or hasattr(expert, "predict") or callable(expert)):
+            raise ConfigError(f"cannot ask {type(expert).__name__} for labels: expected act(), predict() or a callable")
+        self.expert, self.reads, self.deterministic = expert, reads, deterministic
+        self.name = name or type(expert).__name__
+
+    def label(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        obs = np.asarray(obs)
+        if hasattr(self.expert, "act"):
+            return np.asarray(self.expert.act(obs, deterministic=self.deterministic, rng=rng))
+        if hasattr(self.expert, "predict"):
+            return np.asarray(self.expert.predict(obs, deterministic=self.deterministic)[0])
+        return np.asarray(self.expert(obs))
+
+    def __repr__(self) -> str:
+        return f"ExpertLabeler({self.name}, reads={self.reads!r})"
+
+
+def as_interactive_expert(expert: Any, env_id: str | None = None, reads: str | None | typing.Literal["auto"] = "auto") -> InteractiveExpert:
+    """``expert`` as an ``InteractiveExpert``.
+
+    ``reads="auto"``: the full state (``info["full_obs"]``) when the environment hides part of it
+    from the learner (``env_info(env_id).expert_obs``) and the expert's observation space is not
+    the learner's; otherwise the learner's observation.
+    """
+    if isinstance(expert, InteractiveExpert) and not isinstance(expert, ExpertLabeler) and reads == "auto":
+        return expert
+    if isinstance(expert, ExpertLabeler):
+        return expert if reads == "auto" else ExpertLabeler(expert.expert, reads, expert.deterministic, expert.name)
+    if reads == "auto":
+        reads = None
+        if env_id is not None:
+            from moma.envs import env_info, make_env
+
+            info = env_info(env_id)
+            if info is not None and info.expert_obs is not None:
+                space = getattr(expert, "observation_space", None)
+                learner_shape = make_env(env_id).observation_space.shape
+                if space is None or tuple(space.shape) != tuple(learner_shape):
+                    reads = info.expert_obs
+    return ExpertLabeler(expert, reads=reads)
+
+
+def resolve_expert(spec: str, env_id: str) -> InteractiveExpert:
+    """The expert named by a config: ``"auto"`` (the forest's demonstrator on moma/Forest-v0, the
+    paper's expert elsewhere), ``"paper"``, ``"forest"`` or a path (``moma.experts.load_expert``)."""
+    from moma.experts import load_expert
+
+    if spec == "auto":
+        spec = "forest" if env_id == "moma/Forest-v0" else "paper"
+    return as_interactive_expert(load_expert(spec, env_id), env_id)
+
+
+# -- one round's data ----------------------------------------------------------------------------
+
+@dataclass
+class RoundData:
+    """The states of one round with the learner's actions and the expert's labels there.
+
+    obs: (n, *obs_shape) what the learner saw; full_obs: (n, full_dim) the full state when the env
+    exposes one (else None); learner_actions, expert_actions: (n, *act_shape) (discrete: (n,));
+    round: the round's index; returns: the rollout episodes' returns (of the behaviour policy);
+    beta: the probability with which the expert's action was executed at each step (1: the
+    expert's own rollouts, whose labels are the executed actions).
+    """
+
+    obs: np.ndarray
+    full_obs: np.ndarray | None
+    learner_actions: np.ndarray | None
+    expert_actions: np.ndarray
+    round: int
+    returns: np.ndarray
+    beta: float = 0.0
+
+    def __post_init__(self):
+        n = len(self.obs)
+        for name in ("full_obs", "learner_actions", "expert_actions"):
+            value = getattr(self, name)
+            if value is not None and len(value) != n:
+                raise DataError(f"round {self.round}: {name} has {len(value)} rows, obs has {n}")
+        if not np.isfinite(np.asarray(self.obs, dtype=np.float64)).all():
+            raise DataError(f"round {self.round}: non-finite observations")
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+    def drop_first(self, k: int) -> "RoundData":
+        """The round without its first ``k`` samples (the oldest: what a cap removes first)."""
+        def cut(a):
+            return None if a is None else a[k:]
+
+        return RoundData(self.obs[k:], cut(self.full_obs), cut(self.learner_actions), self.expert_actions[k:],
+                         self.round, self.returns, self.beta)
+
+    def moment_obs(self, which: str) -> np.ndarray:
+        """The states a discriminator reads: ``"full"`` (the full state when there is one) or ``"learner"``."""
+        return self.full_obs if which == "full" and self.full_obs is not None else self.obs
+
+    def state_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_state_dict(cls, d: dict) -> "RoundData":
+        return cls(**d)
+
+
+class Aggregate:
+    """Every round's data, kept round by round, with an optional cap on the total number of samples.
+
+    ``max_samples``: when the total exceeds it, the oldest samples of the oldest rounds after round
+    0 are dropped first (round 0 holds the expert's own demonstrations, DAeQuIL's BC data, and is
+    kept whole). A round left empty is removed; each round keeps its index (``RoundData.round``) so
+    DAeQuIL pairs it with its discriminator.
+    """
+
+    def __init__(self, max_samples: int | None = None):
+        if max_samples is not None and max_samples < 1:
+            raise ConfigError(f"max_samples must be at least 1 or None, got {max_samples}")
+        self.max_samples = max_samples
+        self.rounds: list[RoundData] = []
+
+    def add(self, data: RoundData) -> None:
+        if self.rounds and data.round <= self.rounds[-1].round:
+            raise ValueError(f"round {data.round} added after round {self.rounds[-1].round}")
+        self.rounds.append(data)
+        self._enforce_cap()
+
+    def _enforce_cap(self) -> None:
+        if self.max_samples is None:
+            return
+        excess = self.n_samples - self.max_samples
+        i = 1 if self.rounds and self.rounds[0].round == 0 else 0
+        while excess > 0 and i < len(self.rounds):
+            take = min(excess, len(self.rounds[i]))
+            self.rounds[i] = self.rounds[i].drop_first(take)
+            excess -= take
+            if len(self.rounds[i]) == 0:
+                del self.rounds[i]
+            else:
+                i += 1
+
+    @property
+    def n_samples(self) -> int:
+        return sum(len(r) for r in self.rounds)
+
+    @property
+    def round_ids(self) -> list[int]:
+        return [r.round for r in self.rounds]
+
+    def get(self, round_id: int) -> RoundData:
+        for r in self.rounds:
+            if r.round == round_id:
+                return r
+        raise KeyError(f"round {round_id} is not in the aggregate (rounds {self.round_ids})")
+
+    def concatenated(self) -> dict[str, np.ndarray]:
+        """obs, expert_actions, round (per sample) over every round kept."""
+        return {
+            "obs": np.concatenate([r.obs for r in self.rounds]),
+            "expert_actions": np.concatenate([r.expert_actions for r in self.rounds]),
+            "round": np.concatenate([np.full(len(r), r.round) for r in self.rounds]),
+        }
+
+    def state_dict(self) -> dict:
+        return {"max_samples": self.max_samples, "rounds": [r.state_dict() for r in self.rounds]}
+
+    @classmethod
+    def from_state_dict(cls, d: dict) -> "Aggregate":
+        agg = cls(d["max_samples"])
+        agg.rounds = [RoundData.from_state_dict(r) for r in d["rounds"]]
+        return agg
+
+
+# -- rolling out a round -------------------------------------------------------------------------
+
+def learner_view(env_id: str) -> Callable[[np.ndarray], np.ndarray]:
+    """Maps a batch of full states to what the learner sees (TruncateObservation: the first dims)."""
+    from moma.envs import make_env
+
+    env = make_env(env_id)
+    try:
+        keep = env.get_wrapper_attr("keep")
+    except AttributeError:
+        raise ConfigError(f"{env_id}: a beta mixture with an expert that reads the full state needs a "
+                          "TruncateObservation environment") from None
+    finally:
+        env.close()
+    return lambda full: np.asarray(full)[..., :keep]
+
+
+def collect_round(
+    learner: Any,
+    expert: InteractiveExpert,
+    env_id: str,
+    n_episodes: int,
+    round_index: int,
+    seed: int,
+    beta: float = 0.0,
+    rng: np.random.Generator | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> RoundData:
+    """Play ``n_episodes`` (episode k seeded ``seed + k``) and label every visited state.
+
+    beta: at each step the expert's action is executed with probability beta, the learner's
+    otherwise (1: an expert rollout, where the executed actions are the labels; ``learner`` may
+    then be None). The learner's actions at the visited states are recorded when it exists.
+    """
+    from moma.rollout import as_action_fn, run_episodes
+
+    if not 0.0 <= beta <= 1.0:
+        raise ConfigError(f"beta must lie in [0, 1], got {beta}")
+    if learner is None and beta < 1.0:
+        raise ConfigError("a round with beta < 1 needs a learner")
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    reads = expert.reads
+    if beta >= 1.0:
+        actor, actor_obs = (lambda obs: expert.label(obs, rng)), reads
+    elif beta <= 0.0:
+        actor, actor_obs = as_action_fn(learner), None
+    else:
+        view = learner_view(env_id) if reads is not None else (lambda x: x)
+        learner_act = as_action_fn(learner)
+
+        def actor(obs):
+            a_learner = np.asarray(learner_act(view(obs)))
+            a_expert = np.asarray(expert.label(obs, rng)).reshape(a_learner.shape).astype(a_learner.dtype)
+            pick = rng.random(len(obs)) < beta
+            return np.where(pick.reshape((-1,) + (1,) * (a_learner.ndim - 1)), a_expert, a_learner)
+
+        actor_obs = reads
+    episodes = run_episodes(actor, env_id, n_episodes, seed=seed, actor_obs=actor_obs, progress=progress)
+    obs = np.concatenate([e.trajectory.obs[: len(e.trajectory.acts)] for e in episodes])
+    executed = np.concatenate([e.trajectory.acts for e in episodes])
+    full = None
+    if episodes[0].full_obs is not None:
+        full = np.concatenate([e.full_obs[: len(e.trajectory.acts)] for e in episodes])
+    if reads is not None and full is None:
+        raise ConfigError(f"the expert reads info[{reads!r}] but {env_id} does not provide it")
+    expert_in = full if reads is not None else obs
+    if beta >= 1.0:
+        labels = executed  # the expert's own rollouts: its executed actions are the labels
+    else:
+        labels = np.asarray(expert.label(expert_in, rng)).reshape(executed.shape).astype(executed.dtype)
+    learner_actions = None if learner is None else np.asarray(as_action_fn(learner)(obs)).reshape(executed.shape)
+    return RoundData(
+        obs=obs.astype(np.float32),
+        full_obs=None if full is None else full.astype(np.float32),
+        learner_actions=learner_actions,
+        expert_actions=labels,
+        round=round_index,
+        returns=np.array([e.ret for e in episodes]),
+        beta=float(beta),
+    )
+
+
+# -- configs, presets and the CLI ------------------------------------------------------------------
+
+def check_common_config(cfg: Any, name: str) -> None:
+    """Errors that name the field and the expected value, raised when a Config is built."""
+    def need(ok: bool, field_name: str, expected: str) -> None:
+        if not ok:
+            raise ConfigError(f"{name}: {field_name} must be {expected}, got {getattr(cfg, field_name)!r}")
+
+    need(cfg.rounds >= 1, "rounds", "at least 1")
+    need(cfg.trajs_per_round >= 1, "trajs_per_round", "at least 1")
+    need(0.0 <= cfg.beta <= 1.0, "beta", "in [0, 1]")
+    need(cfg.batch_size >= 1, "batch_size", "at least 1")
+    need(cfg.lr > 0, "lr", "positive")
+    need(cfg.eval_episodes >= 1, "eval_episodes", "at least 1")
+    need(cfg.max_samples is None or cfg.max_samples >= 1, "max_samples", "at least 1 or None")
+    need(len(cfg.hidden) >= 1 and all(int(h) >= 1 for h in cfg.hidden), "hidden", "a list of positive sizes")
+    need(cfg.activation in ("relu", "tanh", "elu"), "activation", "relu, tanh or elu")
+    need(isinstance(cfg.expert, str) and bool(cfg.expert), "expert", "auto, paper, forest or a path")
+
+
+def resolve_config(config_cls: type, env_id: str, presets: dict[str, dict], overrides: dict | None = None):
+    """``config_cls``'s paper defaults with the environment's preset, then ``overrides``."""
+    cfg = dataclasses.replace(config_cls(), **presets.get(env_id, {}))
+    return dataclasses.replace(cfg, **(overrides or {}))
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, config_cls: type, skip: tuple[str, ...] = ()) -> None:
+    """One ``--field-name`` option per Config field; help from the field's ``metadata["help"]``."""
+    hints = typing.get_type_hints(config_cls)
+    for f in dataclasses.fields(config_cls):
+        if f.name in skip:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        help_text = f.metadata.get("help", "") + " (default: the paper's, or the environment's preset)"
+        hint = hints[f.name]
+        origin = typing.get_origin(hint)
+        if hint is bool:
+            parser.add_argument(flag, type=_parse_bool, metavar="BOOL", default=None, help=help_text)
+        elif origin is tuple:
+            parser.add_argument(flag, type=int, nargs="+", default=None, metavar="N", help=help_text)
+        else:
+            args = [a for a in typing.get_args(hint) if a is not type(None)]
+            kind = args[0] if args else hint
+            parser.add_argument(flag, type=kind if kind in (int, float, str) else str, default=None, help=help_text)
+
+
+def overrides_from_args(args: argparse.Namespace, config_cls: type) -> dict:
+    out = {}
+    for f in dataclasses.fields(config_cls):
+        value = getattr(args, f.name, None)
+        if value is not None:
+            out[f.name] = list(value) if isinstance(value, (list, tuple)) else value
+    return out
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def register_algorithm_cli(subparsers, name: str, config_cls: type, description: str, presets: dict | None = None) -> None:
+    """``moma train NAME --env ENV --expert E --rounds R --trajs-per-round N --seed S --out DIR``."""
+    p = subparsers.add_parser(name, help=description.split(".")[0], description=description)
+    p.add_argument("--env", required=True, help="environment id, e.g. moma/LunarLanderTruncated-v3 or moma/Forest-v0")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run (default 0)")
+    p.add_argument("--out", default=None, help=f"store folder for the run (default: runs/{name})")
+    add_config_arguments(p, config_cls)
+    p.set_defaults(func=lambda args: _cli_run(args, name, config_cls, presets or {}))
+
+
+def _cli_run(args: argparse.Namespace, name: str, config_cls: type, presets: dict) -> int:
+    from moma.console import console
+    from moma.experiments import RunSpec, run_sweep
+
+    overrides = overrides_from_args(args, config_cls)
+    resolve_config(config_cls, args.env, presets, overrides)  # a bad value fails here, in one line
+    spec = RunSpec(name, args.env, seed=args.seed, overrides=overrides)
+    out = Path(args.out or f"runs/{name}")
+    summary = run_sweep([spec], out, "inprocess", progress=False, print_plan=False)
+    run_dir = out / "runs" / spec.run_id
+    if summary.failed:
+        error = (run_dir / "error.txt")
+        detail = error.read_text().strip().splitlines()[-1] if error.exists() else "see the run's log.txt"
+        raise ConfigError(f"{name} run failed: {detail} ({run_dir})")
+    import json
+
+    evals_path = run_dir / "evals.jsonl"
+    if evals_path.exists():
+        from rich.table import Table
+
+        table = Table(title=f"{name} on {args.env}, seed {args.seed}")
+        for col in ("round", "J mean", "std. error", "episodes"):
+            table.add_column(col)
+        for line in evals_path.read_text().splitlines():
+            p = json.loads(line)
+            table.add_row(str(p["step"]), f"{p['mean']:.1f}", f"{p['se']:.1f}", str(p["n"]))
+        console.print(table)
+    console.print(f"run folder: {run_dir} (policy: {run_dir / 'policy.zip'}, load with moma.policies.load_policy)")
+    return 0
+
+
+# -- the round loop ----------------------------------------------------------------------------------
+
+class RoundTrainer(Protocol):
+    """What an interactive algorithm provides to ``run_rounds``."""
+
+    policy: Any
+
+    def update(self, aggregate: Aggregate, round_index: int) -> dict[str, float]: ...
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict) -> None: ...
+
+
+@dataclass
+class RoundsResult:
+    policy: Any
+    evals: list[dict] = field(default_factory=list)  # per round: {"round", "mean", "se", "returns"}
+    aggregate: Aggregate | None = None
+    trainer: Any = None
+
+
+def run_rounds(
+    make_trainer: Callable[[RoundData], RoundTrainer],
+    cfg: Any,
+    env_id: str,
+    expert: InteractiveExpert,
+    seed: int,
+    ctx: Any = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = print,
+) -> RoundsResult:
+    """The interactive loop: rounds 0 .. cfg.rounds - 1, each collect, aggregate, update, evaluate.
+
+    cfg needs ``rounds``, ``trajs_per_round``, ``beta``, ``max_samples``, ``eval_episodes``.
+    ``make_trainer(round0)`` builds the algorithm once round 0 (the expert's rollouts) is in (the
+    policy's observation normaliser comes from it). With a ``RunContext`` the loop logs to its
+    logger, records J after every round (``record_eval(step=round)``), checkpoints after every
+    round and resumes from the last checkpoint.
+    """
+    from moma.console import progress_bar
+    from moma.evaluation import evaluate
+
+    rng = np.random.default_rng([seed, 6])  # the expert's labels and the beta mixture
+    state = ctx.load_checkpoint() if ctx is not None else None
+    aggregate = Aggregate(cfg.max_samples)
+    trainer = None
+    evals: list[dict] = []
+    start = 0
+    if state is not None:
+        aggregate = Aggregate.from_state_dict(state["aggregate"])
+        trainer = make_trainer(aggregate.rounds[0])
+        trainer.load_state_dict(state["trainer"])
+        rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        evals, start = list(state["evals"]), int(state["round"])
+        if log:
+            log(f"resumed after round {start - 1}")
+    with progress_bar(f"{env_id}: rounds", cfg.rounds, enabled=progress) as advance:
+        advance(start)
+        for r in range(start, cfg.rounds):
+            t0 = time.time()
+            beta = 1.0 if r == 0 else (cfg.beta**r if cfg.beta > 0 else 0.0)
+            data = collect_round(None if trainer is None else trainer.policy, expert, env_id, cfg.trajs_per_round,
+                                 r, seed=ROLLOUT_SEED_STRIDE * (seed + 1) + 10_000 * r, beta=beta, rng=rng)
+            if trainer is None:
+                trainer = make_trainer(data)
+                data.learner_actions = np.asarray(trainer.policy.act(data.obs)).reshape(data.expert_actions.shape)
+            aggregate.add(data)
+            t1 = time.time()
+            metrics = trainer.update(aggregate, r)
+            t2 = time.time()
+            result = evaluate(trainer.policy, env_id, n_episodes=cfg.eval_episodes)
+            point = {"round": r, "mean": result.mean, "se": result.stderr, "returns": list(result.returns)}
+            evals.append(point)
+            row = {**metrics, "rollout_return": float(np.mean(data.returns)), "round_samples": float(len(data)),
+                   "aggregate_samples": float(aggregate.n_samples), "beta": float(beta),
+                   "time_rollout_s": t1 - t0, "time_update_s": t2 - t1, "time_eval_s": time.time() - t2}
+            if ctx is not None:
+                ctx.logger.log(r, row)
+                ctx.record_eval(r, result.returns)
+                ctx.save_checkpoint({"round": r + 1, "aggregate": aggregate.state_dict(), "trainer": trainer.state_dict(),
+                                     "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "evals": evals})
+            if log:
+                log(f"round {r}: J = {result.mean:.1f} +- {result.stderr:.1f} (rollouts {np.mean(data.returns):.1f}, "
+                    f"{aggregate.n_samples} samples, update {t2 - t1:.1f} s)")
+            advance(1)
+    return RoundsResult(policy=trainer.policy, evals=evals, aggregate=aggregate, trainer=trainer)
+
+
+def finish_run(result: RoundsResult, ctx: Any) -> dict[str, float]:
+    """Save the final policy (``policy.zip``, a ``MomaPolicy``; ``ctx.save_policy`` gets its state)
+    and return the final metrics. On the forest, also ``forest.png``: the demonstrations and one
+    rollout of the final policy (Figure 4's panels for this run)."""
+    policy = result.policy
+    policy.save(ctx.run_dir / "policy.zip")
+    ctx.save_policy({"config": policy.config(), "state_dict": policy.state_dict()})
+    if ctx.spec.env == "moma/Forest-v0":
+        from moma.algorithms.interactive_demo import forest_figure
+
+        forest_figure({ctx.spec.algorithm: policy}, ctx.run_dir / "forest.png", seed=ctx.spec.seed)
+    last = result.evals[-1]
+    later = [e["mean"] for e in result.evals[1:]] or [last["mean"]]
+    return {"final_return": float(last["mean"]), "final_return_se": float(last["se"]),
+            "mean_return_after_round0": float(np.mean(later)), "rounds": float(len(result.evals))}
+
+
+def make_learner_policy(cfg: Any, env_id: str, first: RoundData):
+    """The learner: a ``MomaPolicy`` on the learner's observation, its normaliser fit on round 0."""
+    from moma.data import Normalizer
+    from moma.envs import make_env
+    from moma.policies import MomaPolicy
+
+    env = make_env(env_id)
+    obs_space, act_space = env.observation_space, env.action_space
+    env.close()
+    normalizer = None
+    if cfg.normalize_obs:
+        obs = first.obs.reshape(len(first.obs), -1).astype(np.float64)
+        # a floor on the spread: a coordinate that never moved in round 0 (the forest's bit) is not blown up
+        normalizer = Normalizer(obs.mean(0), np.maximum(obs.std(0), 1e-2))
+    return MomaPolicy(obs_space, act_space, hidden=tuple(cfg.hidden), activation=cfg.activation, obs_normalizer=normalizer)
+
+
+def action_representation(policy, obs: torch.Tensor) -> torch.Tensor:
+    """What the moments read of the policy's action: probabilities (discrete) or the action in the
+    environment's units (continuous), differentiable in the policy's parameters."""
+    raw = policy(policy.prepare(obs))
+    if policy.head == "categorical":
+        return torch.softmax(raw, dim=-1)
+    unit = policy.unit_action(raw)
+    return policy.scaler.from_unit(unit) if policy.scaler is not None else unit
+
+
+def expert_representation(policy, actions: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """The expert's labels in the same representation: one-hot (discrete) or the action itself."""
+    actions = torch.as_tensor(np.asarray(actions))
+    if policy.head == "categorical":
+        return torch.nn.functional.one_hot(actions.long().reshape(-1), policy.act_dim).float()
+    return actions.float().reshape(len(actions), -1)
+
+
+def seed_all(seed: int) -> None:
+    from moma.seeding import seed_everything
+
+    seed_everything(seed)
+
+
+def mean_se(values) -> tuple[float, float]:
+    v = np.asarray(values, dtype=np.float64)
+    return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0)
+
+
+__all__ = [
+    "Aggregate",
+    "ExpertLabeler",
+    "InteractiveExpert",
+    "RoundData",
+    "RoundTrainer",
+    "RoundsResult",
+    "as_interactive_expert",
+    "collect_round",
+    "resolve_expert",
+    "run_rounds",
+]

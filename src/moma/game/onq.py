@@ -1,0 +1,114 @@
+"""DAeQuIL's two players (supplementary B.3), as pure functions of tensors.
+
+The on-policy Q game's payoff on round i's learner states s ~ d_{pi_i}:
+
+    gap_i(pi, f) = E_s[f(m(s, pi(s)))] - E_s[f(m(s, pi_E(s)))]       (learner term - expert term)
+
+1. The discriminator's best response: f_i = argmax_f gap_i(pi_i, f), with a gradient penalty
+   (target 0, weight 5: Tables 12 and 14) so that f stays smooth:  f_loss = -gap + penalty.
+2. The policy's follow-the-regularised-leader step on the losses of every round so far:
+   pi_loss = sum_i gap_i(pi, f_i) + bc_scale * l_BC(pi) (the BC term on the first round's expert
+   data). The expert terms do not depend on pi; they are kept so that the logged loss is the gap.
+
+The rounds' discriminators are evaluated batched: their weights are stacked along a leading round
+axis and one ``baddbmm`` per layer evaluates all of them on all of their rounds' samples
+(``stacked_mlp``), where the authors' code called them one sample at a time.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from moma.game.penalties import gradient_penalty
+
+_ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {"relu": torch.relu, "tanh": torch.tanh, "elu": F.elu}
+
+
+def discriminator_loss(
+    f: Callable[[torch.Tensor], torch.Tensor],
+    learner_moments: torch.Tensor,
+    expert_moments: torch.Tensor,
+    gp_weight: float,
+    gp_target: float = 0.0,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """f's loss for one round: -(E[f(m_learner)] - E[f(m_expert)]) + gradient penalty.
+
+    learner_moments, expert_moments: (batch, dim) moments m(s, pi_i(s)) and m(s, pi_E(s)) at the
+    same states. The penalty is taken at the expert and the learner points together (one mean
+    over both sets, the paper's "at the expert and the learner points").
+    """
+    learner_term = f(learner_moments).mean()
+    expert_term = f(expert_moments).mean()
+    gap = learner_term - expert_term
+    penalty, pen_metrics = gradient_penalty(f, torch.cat([expert_moments, learner_moments]), gp_target, gp_weight)
+    f_loss = -gap + penalty
+    return f_loss, {
+        "f_loss": f_loss.detach(),
+        "f_gap": gap.detach(),
+        "f_learner": learner_term.detach(),
+        "f_expert": expert_term.detach(),
+        **{f"f_{k}": v for k, v in pen_metrics.items()},
+    }
+
+
+def ftrl_policy_loss(
+    f_values_learner: torch.Tensor,
+    f_values_expert: torch.Tensor,
+    bc_loss: torch.Tensor,
+    bc_scale: float,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The policy's FTRL loss: sum over rounds of the per-round gap, plus bc_scale * BC.
+
+    f_values_learner: (rounds, batch) f_i(m(s, pi(s))) on a batch of round i's states (row i),
+    differentiable in the policy. f_values_expert: (rounds, batch) f_i(m(s, pi_E(s))) at the same
+    states (constant in pi). bc_loss: the scalar BC term on the first round's expert data.
+    """
+    learner_term = f_values_learner.mean(dim=1).sum()
+    expert_term = f_values_expert.detach().mean(dim=1).sum()
+    gap = learner_term - expert_term
+    pi_loss = gap + bc_scale * bc_loss
+    return pi_loss, {
+        "pi_loss": pi_loss.detach(),
+        "pi_gap": gap.detach(),
+        "pi_gap_last_round": (f_values_learner[-1].mean() - f_values_expert[-1].mean()).detach(),
+        "bc_loss": bc_loss.detach(),
+    }
+
+
+def bc_cross_entropy(logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Discrete BC: mean cross-entropy of (batch, n_actions) logits against (batch,) integer actions."""
+    return F.cross_entropy(logits, actions.long().reshape(-1))
+
+
+def bc_mse(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Continuous BC: mean over the batch of the squared error summed over action dimensions."""
+    return ((predicted - target.reshape(predicted.shape)) ** 2).sum(-1).mean()
+
+
+# -- the rounds' discriminators, stacked -------------------------------------------------------------
+
+def stack_mlps(nets: Sequence[nn.Sequential]) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Stack the Linear layers of same-shaped MLPs: per layer (W (K, in, out), b (K, 1, out)), detached."""
+    if not nets:
+        raise ValueError("stack_mlps needs at least one network")
+    per_net = [[m for m in net.modules() if isinstance(m, nn.Linear)] for net in nets]
+    layers = []
+    for k in range(len(per_net[0])):
+        w = torch.stack([layers_[k].weight.detach().T for layers_ in per_net])
+        b = torch.stack([layers_[k].bias.detach()[None] for layers_ in per_net])
+        layers.append((w, b))
+    return layers
+
+
+def stacked_mlp(layers: Sequence[tuple[torch.Tensor, torch.Tensor]], x: torch.Tensor, activation: str = "relu") -> torch.Tensor:
+    """Evaluate K stacked MLPs, net k on x[k]: x (K, batch, in) -> (K, batch, out)."""
+    act = _ACTIVATIONS[activation]
+    for i, (w, b) in enumerate(layers):
+        x = torch.baddbmm(b, x, w)
+        if i < len(layers) - 1:
+            x = act(x)
+    return x

@@ -1,0 +1,122 @@
+"""DAeQuIL: the policy's FTRL loss on hand-made discriminators, the best response, aggregation
+with one discriminator per round, reproducibility."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from moma.algorithms import daequil
+from moma.algorithms.interactive import Aggregate, RoundData
+from moma.errors import ConfigError
+from moma.game.onq import stack_mlps
+
+FOREST = "moma/Forest-v0"
+
+
+def _round(obs, actions, r):
+    obs = np.asarray(obs, dtype=np.float32)
+    return RoundData(obs=obs, full_obs=None, learner_actions=None, expert_actions=np.asarray(actions, dtype=np.float32),
+                     round=r, returns=np.zeros(1))
+
+
+def _linear(weights):
+    layer = nn.Linear(len(weights), 1)
+    with torch.no_grad():
+        layer.weight.copy_(torch.tensor([weights]))
+        layer.bias.zero_()
+    return nn.Sequential(layer)
+
+
+def test_policy_loss_on_hand_made_discriminators():
+    # Forest moments (crash from the perception bit): (bit, x/100, y/100, theta/pi, bit, |a - theta|).
+    cfg = daequil.config_for(FOREST, forest_crash="bit")
+    r0 = _round([[50.0, 20.0, math.pi / 2, 0.0]], [[math.pi / 4]], 0)
+    r1 = _round([[30.0, 40.0, math.pi / 4, 1.0]], [[3 * math.pi / 4]], 1)
+    learner = daequil.DAeQuIL(cfg, FOREST, r0)
+    with torch.no_grad():  # the policy proposes heading pi / 2 everywhere (unit action 0)
+        learner.policy.net[-1].weight.zero_()
+        learner.policy.net[-1].bias.zero_()
+    # f_0 = |a - theta|; f_1 = 2 |a - theta| + crash
+    layers = stack_mlps([_linear([0, 0, 0, 0, 0, 1.0]), _linear([1.0, 0, 0, 0, 0, 2.0])])
+    batches = [learner.round_moments(r) for r in (r0, r1)]
+    bc_obs, bc_actions = torch.tensor(r0.obs), torch.tensor(r0.expert_actions)
+    loss, m = learner.policy_loss(batches, layers, bc_obs, bc_actions)
+    # round 0: learner |pi/2 - pi/2| = 0, expert pi/4: gap -pi/4.
+    # round 1: learner 2 (pi/4) + 1, expert 2 (pi/2) + 1: gap -pi/2.
+    # BC (MSE in unit actions): (0 - (-0.5))^2 = 0.25, scaled by Table 14's 5e-2.
+    assert m["pi_gap"].item() == pytest.approx(-3 * math.pi / 4, rel=1e-5)
+    assert m["bc_loss"].item() == pytest.approx(0.25, rel=1e-5)
+    assert loss.item() == pytest.approx(-3 * math.pi / 4 + 0.05 * 0.25, rel=1e-5)
+
+
+def test_discrete_moments_use_probabilities_and_one_hot_labels():
+    first = _round(np.zeros((2, 4)), [0, 1], 0)
+    first.expert_actions = np.array([0, 1])
+    learner = daequil.DAeQuIL(daequil.config_for("CartPole-v1"), "CartPole-v1", first)
+    with torch.no_grad():
+        learner.policy.net[-1].weight.zero_()
+        learner.policy.net[-1].bias.zero_()
+    obs, m_obs, expert_m = learner.round_moments(first)
+    assert expert_m[:, 4:].tolist() == [[1.0, 0.0], [0.0, 1.0]]
+    from moma.algorithms.interactive import action_representation
+
+    learner_m = learner.moments(m_obs, action_representation(learner.policy, obs))
+    assert learner_m[:, 4:].tolist() == [[0.5, 0.5], [0.5, 0.5]]
+
+
+def test_the_best_response_increases_its_objective():
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((512, 4)).astype(np.float32)
+    data = _round(obs, (obs[:, 2] > 0).astype(np.int64), 0)
+    data.expert_actions = (obs[:, 2] > 0).astype(np.int64)
+    learner = daequil.DAeQuIL(daequil.config_for("CartPole-v1", f_steps=300), "CartPole-v1", data, seed=0)
+    obs_t, m_obs, expert_m = learner.round_moments(data)
+    from moma.algorithms.interactive import action_representation
+
+    with torch.no_grad():
+        learner_m = learner.moments(m_obs, action_representation(learner.policy, obs_t))
+        f0 = learner.new_discriminator(0)
+        before = (f0(learner_m).mean() - f0(expert_m).mean()).item()
+    f, metrics = learner.fit_discriminator(data)
+    assert metrics["f_gap_round"] > before + 0.05, (before, metrics["f_gap_round"])
+    assert metrics["f_gap_round"] > 0
+    assert not any(p.requires_grad for p in f.parameters())  # frozen once fit
+
+
+def test_every_round_keeps_its_discriminator_and_the_cap_drops_both():
+    cfg = daequil.config_for(FOREST, rounds=3, pi_steps=20, f_steps=20, trajs_per_round=2, eval_episodes=1)
+    result = daequil.train(FOREST, cfg, seed=0, progress=False, log=None)
+    assert result.aggregate.round_ids == [0, 1, 2]
+    assert sorted(result.trainer.discriminators) == [0, 1, 2]
+    assert len({id(f) for f in result.trainer.discriminators.values()}) == 3
+    small = daequil.config_for(FOREST, rounds=3, pi_steps=5, f_steps=5, trajs_per_round=2, eval_episodes=1,
+                               max_samples=len(result.aggregate.rounds[0]) + 1)
+    capped = daequil.train(FOREST, small, seed=0, progress=False, log=None)
+    assert capped.aggregate.round_ids[0] == 0 and 1 not in capped.aggregate.round_ids
+    assert sorted(capped.trainer.discriminators) == capped.aggregate.round_ids
+
+
+def test_same_seed_same_numbers():
+    cfg = daequil.config_for(FOREST, rounds=2, pi_steps=30, f_steps=30, trajs_per_round=2, eval_episodes=1)
+    a = daequil.train(FOREST, cfg, seed=2, progress=False, log=None)
+    b = daequil.train(FOREST, cfg, seed=2, progress=False, log=None)
+    assert [e["mean"] for e in a.evals] == [e["mean"] for e in b.evals]
+    for k, v in a.policy.state_dict().items():
+        assert torch.equal(v, b.policy.state_dict()[k]), k
+    for r in a.trainer.discriminators:
+        for p, q in zip(a.trainer.discriminators[r].parameters(), b.trainer.discriminators[r].parameters()):
+            assert torch.equal(p, q)
+
+
+def test_presets_and_config_errors():
+    cfg = daequil.config_for(FOREST)
+    assert (cfg.pi_steps, cfg.bc_scale, tuple(cfg.f_hidden)) == (2_000, 5e-2, (32, 32))  # Table 14, Appendix D
+    lander = daequil.config_for("moma/LunarLanderTruncated-v3")
+    assert (lander.pi_steps, lander.f_steps, lander.gp_weight, lander.bc_scale) == (3_000, 1_000, 5.0, 1.0)  # Table 12
+    with pytest.raises(ConfigError, match="forest_crash must be"):
+        daequil.Config(forest_crash="maybe")
+    with pytest.raises(ConfigError, match="moments must be"):
+        daequil.Config(moments="reward")

@@ -1,0 +1,149 @@
+"""The interactive pieces: the expert protocol, rounds, the aggregate and its cap, the round loop."""
+
+import numpy as np
+import pytest
+import torch
+
+from moma.algorithms import dagger
+from moma.algorithms.interactive import (
+    Aggregate,
+    ExpertLabeler,
+    InteractiveExpert,
+    RoundData,
+    as_interactive_expert,
+    collect_round,
+)
+from moma.envs.forest import ForestDemonstrator
+from moma.errors import ConfigError
+
+FOREST = "moma/Forest-v0"
+LANDER = "moma/LunarLanderTruncated-v3"
+
+
+def cartpole_expert(obs):
+    """A scripted CartPole controller (500 on every seed): push towards where the pole falls."""
+    return (obs[:, 2] + 0.5 * obs[:, 3] + 0.1 * obs[:, 1] > 0).astype(np.int64)
+
+
+def _round(r, n, value=0.0):
+    return RoundData(obs=np.full((n, 2), value, np.float32), full_obs=None, learner_actions=np.zeros(n),
+                     expert_actions=np.arange(n, dtype=np.float64), round=r, returns=np.zeros(1))
+
+
+def test_adapters_fit_the_protocol():
+    labeler = as_interactive_expert(cartpole_expert, "CartPole-v1")
+    assert isinstance(labeler, InteractiveExpert) and labeler.reads is None
+    obs = np.array([[0.0, 0.0, 0.1, 0.0], [0.0, 0.0, -0.1, 0.0]])
+    assert labeler.label(obs).tolist() == [1, 0]
+    forest = as_interactive_expert(ForestDemonstrator(seed=0), FOREST)
+    a1 = forest.label(np.array([[50.0, 0.0, np.pi / 2, 0.0]] * 3), np.random.default_rng(0))
+    assert a1.shape == (3, 1)
+    with pytest.raises(ConfigError, match="cannot ask"):
+        ExpertLabeler(object())
+
+
+def test_the_paper_lander_expert_reads_the_full_state(paper_dir):
+    from moma.experts import load_expert
+
+    labeler = as_interactive_expert(load_expert("paper", LANDER), LANDER)
+    assert labeler.reads == "full_obs"
+    data = collect_round(None, labeler, LANDER, 2, round_index=0, seed=0, beta=1.0)
+    assert data.obs.shape[1] == 6 and data.full_obs.shape[1] == 8
+    np.testing.assert_array_equal(data.full_obs[:, :6], data.obs)
+    # the paper's expert is deterministic: relabelling its own states gives its executed actions
+    np.testing.assert_array_equal(labeler.label(data.full_obs), data.expert_actions)
+    assert data.returns.mean() > 200
+
+
+def test_collect_round_records_states_learner_actions_and_labels():
+    expert = as_interactive_expert(cartpole_expert, "CartPole-v1")
+    always_left = lambda obs: np.zeros(len(obs), dtype=np.int64)  # noqa: E731
+    data = collect_round(always_left, expert, "CartPole-v1", 3, round_index=1, seed=5, beta=0.0)
+    assert len(data) == len(data.learner_actions) == len(data.expert_actions)
+    assert (data.learner_actions == 0).all()  # the learner's own actions, as executed
+    np.testing.assert_array_equal(data.expert_actions, cartpole_expert(data.obs))  # the expert's labels
+    assert data.returns.max() < 20  # pushing left drops the pole fast: these are the learner's states
+    mixed = collect_round(always_left, expert, "CartPole-v1", 3, round_index=1, seed=5, beta=0.7,
+                          rng=np.random.default_rng(0))
+    assert mixed.returns.mean() > data.returns.mean()  # the expert's share keeps the pole up longer
+    with pytest.raises(ConfigError, match="needs a learner"):
+        collect_round(None, expert, "CartPole-v1", 1, round_index=1, seed=0, beta=0.5)
+
+
+def test_aggregate_keeps_every_round_and_caps_the_oldest_first():
+    agg = Aggregate()
+    for r in range(4):
+        agg.add(_round(r, 10, value=r))
+    assert agg.round_ids == [0, 1, 2, 3] and agg.n_samples == 40
+    assert agg.concatenated()["round"].tolist() == [r for r in range(4) for _ in range(10)]
+    capped = Aggregate(max_samples=25)
+    for r in range(4):
+        capped.add(_round(r, 10, value=r))
+    # round 0 (the expert's demonstrations) is kept whole; round 1 went, then half of round 2
+    assert capped.n_samples == 25 and capped.round_ids == [0, 2, 3]
+    assert len(capped.get(2)) == 5 and capped.get(2).expert_actions.tolist() == [5, 6, 7, 8, 9]
+    restored = Aggregate.from_state_dict(capped.state_dict())
+    assert restored.round_ids == capped.round_ids and restored.n_samples == 25
+    with pytest.raises(ValueError, match="added after"):
+        agg.add(_round(2, 3))
+
+
+def _tiny_forest():
+    return dagger.config_for(FOREST, rounds=3, steps=200, eval_episodes=1, trajs_per_round=2)
+
+
+def test_rounds_resume_from_a_checkpoint_exactly(tmp_path):
+    """Stopping after round 1 and resuming gives the numbers of an uninterrupted run."""
+    from moma.experiments import InProcessExecutor, RunSpec, run_sweep
+
+    over = {"rounds": 3, "steps": 200, "eval_episodes": 1, "trajs_per_round": 2}
+    full = dagger.train(FOREST, dagger.config_for(FOREST, **over), seed=3, progress=False, log=None)
+
+    class Stop(Exception):
+        pass
+
+    spec = RunSpec("dagger", FOREST, seed=3, overrides=over)
+    original = dagger.DAgger.update
+
+    def update_then_stop(self, aggregate, round_index):
+        if round_index == 2:
+            raise Stop("interrupted")
+        return original(self, aggregate, round_index)
+
+    dagger.DAgger.update = update_then_stop
+    try:
+        first = run_sweep([spec], tmp_path, InProcessExecutor(threads_per_run=1), progress=False, print_plan=False)
+    finally:
+        dagger.DAgger.update = original
+    assert first.failed
+    second = run_sweep([spec], tmp_path, InProcessExecutor(threads_per_run=1), progress=False, print_plan=False)
+    assert not second.failed
+    import json
+
+    evals = [json.loads(line) for line in (tmp_path / "runs" / spec.run_id / "evals.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in evals] == [0, 1, 2]
+    assert [e["mean"] for e in evals] == pytest.approx([e["mean"] for e in full.evals])
+    from moma.policies import load_policy
+
+    policy = load_policy(tmp_path / "runs" / spec.run_id / "policy.zip")
+    obs = full.aggregate.concatenated()["obs"]
+    np.testing.assert_allclose(policy.act(obs), full.policy.act(obs), atol=1e-5)
+
+
+def test_cli_trains_and_reports(tmp_path, capsys):
+    import argparse
+
+    from moma.algorithms import cli
+
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    args = parser.parse_args(["train", "dagger", "--env", FOREST, "--rounds", "2", "--steps", "100",
+                              "--trajs-per-round", "2", "--eval-episodes", "1", "--seed", "1", "--out", str(tmp_path)])
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert "round" in out and "policy.zip" in out
+    assert list(tmp_path.glob("runs/*/policy.zip"))
+    args = parser.parse_args(["train", "daequil", "--env", FOREST, "--rounds", "1", "--pi-steps", "10", "--f-steps", "10",
+                              "--forest-crash", "nope", "--trajs-per-round", "1", "--eval-episodes", "1", "--out", str(tmp_path)])
+    with pytest.raises(ConfigError, match="forest_crash"):
+        args.func(args)
