@@ -147,3 +147,23 @@ def test_cli_trains_and_reports(tmp_path, capsys):
                               "--forest-crash", "nope", "--trajs-per-round", "1", "--eval-episodes", "1", "--out", str(tmp_path)])
     with pytest.raises(ConfigError, match="forest_crash"):
         args.func(args)
+
+
+def test_forest_figure_runs_through_the_runner_report_and_figure4(tmp_path):
+    """The forest figure's trainers, the report's round axis and the Figure 4 picture, end to end."""
+    from moma.algorithms.interactive_demo import forest_figure_from_store
+    from moma.experiments import InProcessExecutor, RunSpec, build_report, get_figure, run_sweep
+
+    tiny = {"dagger": {"rounds": 2, "steps": 30, "trajs_per_round": 1, "eval_episodes": 1},
+            "daequil": {"rounds": 2, "pi_steps": 10, "f_steps": 10, "trajs_per_round": 1, "eval_episodes": 1}}
+    specs = [RunSpec(s.algorithm, s.env, seed=s.seed, overrides=tiny[s.algorithm])
+             for s in get_figure("forest").runs("quick") if s.seed == 0]
+    summary = run_sweep(specs, tmp_path, InProcessExecutor(threads_per_run=1), figure=get_figure("forest"),
+                        scale="quick", progress=False, print_plan=False)
+    assert not summary.failed
+    for spec in specs:
+        assert (tmp_path / "runs" / spec.run_id / "forest.png").stat().st_size > 0
+    report = build_report(tmp_path)
+    assert report.exists()
+    picture = forest_figure_from_store(tmp_path)
+    assert picture.name == "forest-figure4.png" and picture.stat().st_size > 10_000
