@@ -131,10 +131,14 @@ def section(ctx) -> str:
         lines.append(f"| {r} | " + " | ".join(f"{res.evals[r]['mean']:.1f}" if r < len(res.evals) else "" for res in results.values()) + " |")
     means = {name: float(np.mean([e["mean"] for e in res.evals[1:]])) for name, res in results.items()}
     lines.append("| mean of rounds 1+ | " + " | ".join(f"**{means[name]:.1f}**" for name in results) + " |")
+    better, worse = sorted(means, key=means.get, reverse=True)
     lines.append(f"\nTraining took {times['dagger']:.0f} s (DAgger) and {times['daequil']:.0f} s (DAeQuIL). "
-                 "DAgger regresses the demonstrator's swerves, which go both ways, with MSE, so its mean action "
-                 "points at the tree; DAeQuIL matches the moments (crash indicator, |heading change|) and may swerve "
-                 "either way. Left: the demonstrations; then one rollout of each final policy.\n")
+                 f"In this run {better} got further on average over rounds 1+ ({means[better]:.1f} against "
+                 f"{means[worse]:.1f}); one seed of shortened training decides little, and the paper's comparison is over "
+                 "10 trials at full length (`moma reproduce forest --scale paper`). What to look for: DAgger regresses "
+                 "the demonstrator's swerves, which go both ways, with MSE, so its mean action tends to point at the "
+                 "tree; DAeQuIL matches moments (crash indicator, |heading change|), which a swerve either way "
+                 "satisfies. Left: the demonstrations; then one rollout of each final policy.\n")
     lines.append("![forest: demonstrations, DAgger, DAeQuIL](interactive-forest.png)")
     console.print(f"forest: DAgger {means['dagger']:.1f}, DAeQuIL {means['daequil']:.1f} (mean J of rounds 1+)")
     return "\n".join(lines)
