@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from moma.data import ActionScaler, Dataset, Normalizer, load_demos
-from moma.errors import ConfigError, DataError
+from moma.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -477,7 +477,6 @@ def run_cli(args, name: str, config_cls: type, train_run: Callable) -> int:
     """Run one training from parsed CLI arguments in a run folder, with the experiment runner's
     context (metrics, checkpoints, evaluations), and print where the policy is."""
     import json
-    import shutil
 
     from moma.console import console
     from moma.experiments.context import RunContext, load_checkpoint_file
@@ -527,7 +526,6 @@ def run_cli(args, name: str, config_cls: type, train_run: Callable) -> int:
                   f"{result.get('updates_per_s', 0):.0f} updates/s"
                   + (f"; J = {last['mean']:.1f} +- {last['se']:.1f} over {last['n']} episodes" if last else ""))
     console.print(f"policy: {out / 'policy.zip'}  (moma.policies.load_policy)   metrics: {out / 'metrics.csv'}")
-    del shutil
     return 0
 
 
