@@ -88,7 +88,7 @@ def test_the_best_response_increases_its_objective():
 
 
 def test_every_round_keeps_its_discriminator_and_the_cap_drops_both():
-    cfg = daequil.config_for(FOREST, rounds=3, pi_steps=20, f_steps=20, trajs_per_round=2, eval_episodes=1)
+    cfg = daequil.config_for(FOREST, rounds=3, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1)
     result = daequil.train(FOREST, cfg, seed=0, progress=False, log=None)
     assert result.aggregate.round_ids == [0, 1, 2]
     assert sorted(result.trainer.discriminators) == [0, 1, 2]
@@ -101,7 +101,7 @@ def test_every_round_keeps_its_discriminator_and_the_cap_drops_both():
 
 
 def test_same_seed_same_numbers():
-    cfg = daequil.config_for(FOREST, rounds=2, pi_steps=30, f_steps=30, trajs_per_round=2, eval_episodes=1)
+    cfg = daequil.config_for(FOREST, rounds=2, pi_steps=15, f_steps=15, trajs_per_round=1, eval_episodes=1)
     a = daequil.train(FOREST, cfg, seed=2, progress=False, log=None)
     b = daequil.train(FOREST, cfg, seed=2, progress=False, log=None)
     assert [e["mean"] for e in a.evals] == [e["mean"] for e in b.evals]

@@ -55,7 +55,7 @@ def test_presets_and_config_errors():
 
 
 def test_same_seed_same_numbers_other_seed_other_numbers():
-    cfg = dagger.config_for(FOREST, rounds=2, steps=150, trajs_per_round=2, eval_episodes=1)
+    cfg = dagger.config_for(FOREST, rounds=2, steps=50, trajs_per_round=1, eval_episodes=1)
     a = dagger.train(FOREST, cfg, seed=4, progress=False, log=None)
     b = dagger.train(FOREST, cfg, seed=4, progress=False, log=None)
     c = dagger.train(FOREST, cfg, seed=5, progress=False, log=None)

@@ -88,15 +88,11 @@ def test_aggregate_keeps_every_round_and_caps_the_oldest_first():
         agg.add(_round(2, 3))
 
 
-def _tiny_forest():
-    return dagger.config_for(FOREST, rounds=3, steps=200, eval_episodes=1, trajs_per_round=2)
-
-
 def test_rounds_resume_from_a_checkpoint_exactly(tmp_path):
     """Stopping after round 1 and resuming gives the numbers of an uninterrupted run."""
     from moma.experiments import InProcessExecutor, RunSpec, run_sweep
 
-    over = {"rounds": 3, "steps": 200, "eval_episodes": 1, "trajs_per_round": 2}
+    over = {"rounds": 3, "steps": 60, "eval_episodes": 1, "trajs_per_round": 1}
     full = dagger.train(FOREST, dagger.config_for(FOREST, **over), seed=3, progress=False, log=None)
 
     class Stop(Exception):

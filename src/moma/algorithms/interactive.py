@@ -171,9 +171,10 @@ class Aggregate:
     """Every round's data, kept round by round, with an optional cap on the total number of samples.
 
     ``max_samples``: when the total exceeds it, the oldest samples of the oldest rounds after round
-    0 are dropped first (round 0 holds the expert's own demonstrations, DAeQuIL's BC data, and is
-    kept whole). A round left empty is removed; each round keeps its index (``RoundData.round``) so
-    DAeQuIL pairs it with its discriminator.
+    0 are dropped first. Round 0 (the expert's own demonstrations, DAeQuIL's BC data) and the
+    newest round (the one the algorithm is about to learn from) are kept whole, so the total may
+    exceed the cap by less than their size. A round left empty is removed; each round keeps its
+    index (``RoundData.round``) so DAeQuIL pairs it with its discriminator.
     """
 
     def __init__(self, max_samples: int | None = None):
@@ -193,7 +194,7 @@ class Aggregate:
             return
         excess = self.n_samples - self.max_samples
         i = 1 if self.rounds and self.rounds[0].round == 0 else 0
-        while excess > 0 and i < len(self.rounds):
+        while excess > 0 and i < len(self.rounds) - 1:
             take = min(excess, len(self.rounds[i]))
             self.rounds[i] = self.rounds[i].drop_first(take)
             excess -= take
