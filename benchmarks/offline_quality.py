@@ -6,7 +6,8 @@ one process, with policy snapshots for checkpoint-level evaluation.
 
 writes OUT/curve.csv (step, seed, metric, value: the chunk-mean metrics, the policy loss among
 them) and OUT/seed_K/step_N.zip (MomaPolicy snapshots). ``--eval`` evaluates each snapshot as it
-is written (10 episodes); ``offline_eval.py OUT`` evaluates them from another process instead.
+is written (10 episodes); ``offline_eval.py OUT`` evaluates them from another process instead and compares the
+collapse detector's choice with the last iterate.
 """
 
 from __future__ import annotations

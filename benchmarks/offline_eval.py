@@ -1,0 +1,69 @@
+"""Evaluate the policy snapshots of an offline quality run and compare the collapse detector's
+choice with the last iterate, per seed.
+
+    python benchmarks/offline_eval.py runs/offline/advil-hc-n5 [--episodes 10]
+
+Reads OUT/curve.csv and OUT/seed_K/step_N.zip (written by offline_quality.py), evaluates each
+snapshot not yet in OUT/evals.jsonl, replays the detector on each seed's policy-loss curve, and
+prints, per seed, every snapshot's J, the detector's choice (the latest snapshot at or before its
+chosen step) and the last iterate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import csv
+import json
+from pathlib import Path
+
+import torch
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("out", type=Path)
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--key", default="pi_loss")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    from moma.algorithms.collapse import CollapseDetector
+    from moma.algorithms.offline import evaluate_policy
+    from moma.policies import load_policy
+
+    config = json.loads((args.out / "config.json").read_text())
+    env = config["args"]["env"]
+    evals_path = args.out / "evals.jsonl"
+    done = {}
+    if evals_path.exists():
+        for line in evals_path.read_text().splitlines():
+            if line.strip():
+                d = json.loads(line)
+                done[(d["seed"], d["step"])] = d["mean"]
+    with open(evals_path, "a") as handle:
+        for snap in sorted(args.out.glob("seed_*/step_*.zip")):
+            seed, step = int(snap.parent.name[5:]), int(snap.stem[5:])
+            if (seed, step) not in done:
+                returns = evaluate_policy(load_policy(snap), env, args.episodes, 1_000_000)
+                done[(seed, step)] = sum(returns) / len(returns)
+                handle.write(json.dumps({"seed": seed, "step": step, "mean": done[(seed, step)], "returns": returns}) + "\n")
+                handle.flush()
+    curves = collections.defaultdict(list)
+    with open(args.out / "curve.csv") as handle:
+        for row in csv.DictReader(handle):
+            if row["metric"] == args.key:
+                curves[int(row["seed"])].append((int(row["step"]), float(row["value"])))
+    for seed in sorted({s for s, _ in done}):
+        points = sorted((st, j) for (s, st), j in done.items() if s == seed)
+        curve = curves.get(seed, [])
+        det = CollapseDetector.replay([v for _, v in curve], [s for s, _ in curve])
+        chosen = det.chosen_step()
+        pick = [pt for pt in points if chosen is not None and pt[0] <= chosen]
+        print(f"seed {seed}: " + ", ".join(f"{st}: {j:.0f}" for st, j in points))
+        print(f"  last iterate (step {points[-1][0]}): {points[-1][1]:.1f}; detector: "
+              + (f"collapse at {det.onset}, choice step {chosen} -> snapshot {pick[-1][0]}: {pick[-1][1]:.1f}" if pick
+                 else "no collapse (keeps the last iterate)"))
+
+
+if __name__ == "__main__":
+    main()
