@@ -175,7 +175,7 @@ register_figure("lunarlander", FigureSpec(
     estimate_s=_estimate,
     expert={LUNAR_LANDER: EXPERT[LUNAR_LANDER]},
     paper_note="From the text: both reach the expert (about 280) by the last round.",
-    paper={(LUNAR_LANDER, "dagger", 10): 280.0, (LUNAR_LANDER, "daequil", 10): 280.0},
+    paper={(LUNAR_LANDER, "dagger", 9): 280.0, (LUNAR_LANDER, "daequil", 9): 280.0},  # rounds 0..9
 ))
 
 register_figure("forest", FigureSpec(
