@@ -53,7 +53,7 @@ def test_soft_q_learners_imitate_cartpole(algo, extra, demos, tmp_path):
 def test_gail_improves_on_cartpole(demos, tmp_path):
     from moma.algorithms import gail
 
-    overrides = dict(total_timesteps=30_000, eval_freq=10_000, eval_episodes=5, n_envs=4, n_steps=256, hidden=[64, 64],
+    overrides = dict(total_timesteps=16_000, eval_freq=8_000, eval_episodes=5, n_envs=4, n_steps=128, n_epochs=4, hidden=[64, 64],
                      disc_hidden=[64, 64], disc_updates_per_round=10)
     spec = RunSpec("gail", "CartPole-v1", data=str(demos), n_trajectories=5, overrides=overrides)
     run_algorithm(gail, spec, tmp_path)

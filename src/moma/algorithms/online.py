@@ -570,6 +570,7 @@ class OnlineCallback(BaseCallback):
         self.restored_ep_info: list | None = None
         self.t0 = time.time()
         self.steps_at_start = 0
+        self._logged_round = 0
 
     def state(self) -> dict[str, Any]:
         return {"next_eval": self.next_eval, "index": self.index, "last_eval_step": self.last_eval_step}
@@ -581,6 +582,7 @@ class OnlineCallback(BaseCallback):
         if self.restored_ep_info is not None:
             self.model.ep_info_buffer.extend(self.restored_ep_info)
         self.t0, self.steps_at_start = time.time(), self.model.num_timesteps
+        self._logged_round = getattr(getattr(self.model, "replay_buffer", None), "current_round", 0)
 
     def _on_rollout_start(self) -> None:
         if self.model.num_timesteps >= self.next_eval:
@@ -590,6 +592,10 @@ class OnlineCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         self.advance(self.training_env.num_envs)
+        buffer = getattr(self.model, "replay_buffer", None)
+        if isinstance(buffer, ImitationReplayBuffer) and buffer.current_round != self._logged_round:
+            self._logged_round = buffer.current_round  # one metrics row per round (AdRIL's relabels)
+            self.ctx.logger.log(self.model.num_timesteps, buffer.stats())
         return True
 
     def evaluate(self, nominal_step: int) -> dict[str, float]:
