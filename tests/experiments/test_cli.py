@@ -51,18 +51,30 @@ def test_a_failed_run_makes_reproduce_exit_1_and_lists_it(tmp_path, capsys, monk
     assert "1 failed" in text and "toy-e-s0-" in text and "told to fail at step 5" in text
 
 
+def test_a_figure_whose_trainer_is_missing_fails_in_one_line(tmp_path, capsys, monkeypatch):
+    from moma.experiments import RunSpec, registry
+
+    fig = get_figure("toy")
+    missing = registry.FigureSpec(
+        name="needs-missing", title="t", x_axis="n_trajectories", estimate_s=fig.estimate_s,
+        build_runs=lambda scale: [RunSpec("not-written", "e", seed=0)],
+    )
+    monkeypatch.setitem(registry._FIGURES, "needs-missing", missing)
+    monkeypatch.setitem(registry._TRAINERS, "not-written", "moma.algorithms.not_written:train_run")
+    monkeypatch.setitem(registry._PLANNED, "not-written", ("moma.algorithms.not_written:train_run", "issue 99 (a test)"))
+    out = tmp_path / "never"
+    assert main(["reproduce", "needs-missing", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("moma: error: TrainerNotAvailable: figure 'needs-missing' needs the trainer")
+    assert "issue 99" in err[0] and "will add" in err[0]
+    assert not out.exists()  # nothing written
+
+
 @pytest.mark.parametrize("figure", PAPER_FIGURES)
-def test_figures_without_their_algorithms_fail_in_one_line(figure, tmp_path, capsys):
+def test_every_paper_figure_has_its_trainers(figure):
     from moma.experiments.registry import trainer_available
 
-    if all(trainer_available(t) for t in get_figure(figure).trainers()):
-        pytest.skip(f"the trainers of {figure} are written: nothing to refuse")
-    out = tmp_path / "never"
-    assert main(["reproduce", figure, "--out", str(out)]) == 1
-    err = capsys.readouterr().err.splitlines()
-    assert err[0].startswith(f"moma: error: TrainerNotAvailable: figure '{figure}' needs the trainer")
-    assert " issue " in err[0] and "will add" in err[0]
-    assert not out.exists()  # nothing written
+    assert all(trainer_available(t) for t in get_figure(figure).trainers())
 
 
 def test_help_lists_every_figure_and_option(capsys):
