@@ -58,4 +58,6 @@ def test_gail_improves_on_cartpole(demos, tmp_path):
     spec = RunSpec("gail", "CartPole-v1", data=str(demos), n_trajectories=5, overrides=overrides)
     run_algorithm(gail, spec, tmp_path)
     j = curve(tmp_path)
-    assert max(j[1:]) > j[0] + 100, j
+    # PPO's untrained deterministic policy can already balance for a while (seed 0: J = 420), so
+    # the test asks for the expert's level at the end and a gain over the start
+    assert j[-1] >= 475 and j[-1] > j[0], j
