@@ -97,6 +97,11 @@ def run_demo(
     from moma.experts.train import train_expert
     from moma.paths import cache_dir
 
+    import torch
+
+    # Small networks: one thread is as fast, and two threads on a busy machine spin against each
+    # other (seen here: PPO on CartPole 15x slower with 2 threads beside other jobs).
+    torch.set_num_threads(1)
     start = time.time()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -112,7 +117,15 @@ def run_demo(
         expert = load_expert(ctx.expert_dir, DEMO_ENV)
     else:
         console.print(f"training a PPO expert for {DEMO_ENV} ({EXPERT_STEPS} steps, RL Zoo settings) into {ctx.expert_dir}")
-        expert = train_expert(DEMO_ENV, ctx.expert_dir, total_timesteps=EXPERT_STEPS, seed=seed, resume=not retrain, eval_episodes=0)
+        expert = train_expert(
+            DEMO_ENV,
+            ctx.expert_dir,
+            total_timesteps=EXPERT_STEPS,
+            seed=seed,
+            resume=not retrain,
+            eval_episodes=0,
+            checkpoint_every=10_000,  # an interrupted demo resumes its expert
+        )
     ctx.expert = expert
     meta = json.loads((ctx.expert_dir / "expert.json").read_text())
     md.append(f"## 1. Expert\n\nPPO, preset `{meta['preset']}`, {meta['total_timesteps']} steps, seed {meta['seed']}"
@@ -164,8 +177,10 @@ def run_demo(
             md.append(f"## {title.capitalize()}\n\n{note}\n")
             continue
         t0 = time.time()
-        section = fn(ctx)
-        md.append(section.strip() + f"\n\n_({time.time() - t0:.0f} s)_\n")
+        section = fn(ctx).strip()
+        if not section.startswith("#"):
+            section = f"## {title.capitalize()}\n\n{section}"
+        md.append(section + f"\n\n_({time.time() - t0:.0f} s)_\n")
 
     md.append(f"\n---\nTotal time: {time.time() - start:.0f} s.\n")
     from moma.io import atomic_write_text
