@@ -75,3 +75,19 @@ def test_offline_paper_grid_matches_the_paper():
     advil = {s.env: s.overrides["steps"] for s in runs if s.algorithm == "advil"}
     assert advil == {"HalfCheetahBulletEnv-v0": 50_000, "AntBulletEnv-v0": 100_000}
     assert all(s.trusted and s.data.endswith(f"{s.env}/demos.npz") for s in runs)
+
+
+def test_every_paper_figure_override_is_a_field_of_its_algorithms_config():
+    """The quick scale shortens training through Config fields: a renamed field must fail here,
+    not hours into a sweep."""
+    import dataclasses
+    import importlib
+
+    from moma.experiments import get_figure
+
+    for name in ("offline", "online", "adril-sampling", "lunarlander", "forest"):
+        for scale in ("quick", "paper"):
+            for spec in get_figure(name).runs(scale):
+                config = importlib.import_module(f"moma.algorithms.{spec.algorithm}").Config
+                fields = {f.name for f in dataclasses.fields(config)}
+                assert set(spec.overrides) <= fields, (name, scale, spec.algorithm, set(spec.overrides) - fields)
