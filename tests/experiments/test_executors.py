@@ -66,3 +66,33 @@ def test_ray_missing_names_the_extra(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
     with pytest.raises(MomaError, match=r"moma-il\[ray\]"):
         _sweep(SPECS[:1], tmp_path, "ray")
+
+
+def test_a_real_algorithm_gives_the_same_numbers_on_every_executor(tmp_path, ray_session):
+    """Behavioural cloning (moma.algorithms.bc) on moma's own CartPole demos: a tiny sweep of
+    two seeds through the in-process, pool and Ray executors lands identical results."""
+    import gymnasium as gym
+    import numpy as np
+
+    from moma.data import save_demos
+    from moma.experts import CallableExpert, collect_demos
+
+    rule = CallableExpert(lambda obs: (obs[:, 2] + 0.5 * obs[:, 3] > 0).astype(np.int64),
+                          gym.spaces.Box(-np.inf, np.inf, (4,)), gym.spaces.Discrete(2))
+    demos = save_demos(collect_demos(rule, "CartPole-v1", 2, seed=0), tmp_path / "demos.npz")
+    overrides = {"steps": 60, "log_every": 20, "eval_episodes": 2, "checkpoint_every": 30, "progress": False}
+    specs = [RunSpec("bc", "CartPole-v1", seed=s, data=str(demos), n_trajectories=2, overrides=overrides) for s in (0, 1)]
+    stores = {name: tmp_path / name for name in ("inprocess", "local", "ray")}
+    for name, store in stores.items():
+        executor = RayExecutor(workers=2) if name == "ray" else name
+        summary = _sweep(specs, store, executor, **({"workers": 2} if name == "local" else {}))
+        assert summary.ok and len(summary.completed) == 2, (name, summary.failed)
+
+    def numbers(store):  # everything but the wall-clock speed, which no executor can repeat
+        return {run: ({k: v for k, v in final.items() if k != "updates_per_s"}, evals) for run, (final, evals) in results(store).items()}
+
+    reference = numbers(stores["inprocess"])
+    assert len(reference) == 2 and all(evals for _, evals in reference.values())
+    assert all("accuracy" in final for final, _ in reference.values())
+    assert numbers(stores["local"]) == reference
+    assert numbers(stores["ray"]) == reference
