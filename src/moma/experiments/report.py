@@ -29,7 +29,7 @@ from moma.io import atomic_write_bytes, atomic_write_text
 
 REPORT_DIR = "report"
 #: Rows per curve in the tables (evenly spaced evaluation points, the last one always included).
-CURVE_TABLE_POINTS = 8
+CURVE_TABLE_POINTS = 12  # all 10 rounds of an interactive figure; a thinned 500k-step curve
 X_LABELS = {
     "n_trajectories": "expert trajectories",
     "env_steps": "environment steps",
