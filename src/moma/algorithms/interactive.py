@@ -91,16 +91,9 @@ def as_interactive_expert(expert: Any, env_id: str | None = None, reads: str | N
     if isinstance(expert, ExpertLabeler):
         return expert if reads == "auto" else ExpertLabeler(expert.expert, reads, expert.deterministic, expert.name)
     if reads == "auto":
-        reads = None
-        if env_id is not None:
-            from moma.envs import env_info, make_env
+        from moma.envs.registry import expert_reads
 
-            info = env_info(env_id)
-            if info is not None and info.expert_obs is not None:
-                space = getattr(expert, "observation_space", None)
-                learner_shape = make_env(env_id).observation_space.shape
-                if space is None or tuple(space.shape) != tuple(learner_shape):
-                    reads = info.expert_obs
+        reads = None if env_id is None else expert_reads(env_id, expert)
     return ExpertLabeler(expert, reads=reads)
 
 

@@ -122,6 +122,22 @@ def env_spaces(env_id: str) -> tuple[gym.Space, gym.Space]:
     return spaces
 
 
+def expert_reads(env_id: str, expert) -> str | None:
+    """The info key an expert must read instead of the observation, or None.
+
+    On an environment that hides part of the state from the learner (``EnvInfo.expert_obs``, the
+    truncated lander), an expert whose observation space is not the learner's (the paper's
+    8-dimensional expert) reads ``info["full_obs"]``; a policy trained on the learner's view does not.
+    """
+    info = ENVS.get(env_id)
+    if info is None or info.expert_obs is None:
+        return None
+    space = getattr(expert, "observation_space", None)
+    if space is not None and tuple(space.shape) == tuple(env_spaces(env_id)[0].shape):
+        return None
+    return info.expert_obs
+
+
 def paper_expert_path(env_id: str, root=None):
     """Where the paper's released expert for ``env_id`` lies under ``root`` (None when unknown)."""
     from moma.paths import paper_experts_dir

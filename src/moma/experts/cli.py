@@ -65,16 +65,12 @@ def _train(args) -> int:
 
 def _evaluate(args) -> int:
     from moma.console import console, progress_bar
-    from moma.envs import env_info
+    from moma.envs.registry import expert_reads
     from moma.evaluation import DEFAULT_EVAL_SEED, evaluate
     from moma.experts import load_expert
 
     expert = load_expert(args.expert, args.env)
-    info = env_info(args.env)
-    reads_full = info is not None and info.expert_obs is not None and getattr(expert, "observation_space", None) is not None
-    actor_obs = None
-    if reads_full and expert.observation_space.shape != _learner_shape(args.env):
-        actor_obs = info.expert_obs
+    actor_obs = expert_reads(args.env, expert)
     with progress_bar(f"evaluating on {args.env}", args.episodes) as advance:
         result = evaluate(
             expert,
@@ -89,12 +85,6 @@ def _evaluate(args) -> int:
     console.print("returns: " + ", ".join(f"{r:.1f}" for r in result.returns))
     console.print(f"seeds: {result.seeds[0]}..{result.seeds[-1]}")
     return 0
-
-
-def _learner_shape(env_id: str):
-    from moma.envs import env_spaces
-
-    return env_spaces(env_id)[0].shape
 
 
 def _convert(args) -> int:

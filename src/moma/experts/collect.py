@@ -25,9 +25,8 @@ def collect_demos(
     Each trajectory keeps its final observation, rewards, how it ended, its seed and return. An
     expert that reads the full state of a truncated environment (``EnvInfo.expert_obs``) is fed
     ``info["full_obs"]``; the stored observations are what the learner sees."""
-    from moma.envs import env_info
+    from moma.envs.registry import expert_reads
 
-    info = env_info(env_id)
     episodes = run_episodes(
         expert,
         env_id,
@@ -35,7 +34,7 @@ def collect_demos(
         seed=seed,
         n_envs=n_envs,
         deterministic=deterministic,
-        actor_obs=None if info is None else info.expert_obs,
+        actor_obs=expert_reads(env_id, expert),
         rng=rng,
         progress=progress,
     )
