@@ -1,19 +1,26 @@
 """Updates per second of the offline learners, against a plain eager reference loop measured
 in the same run (same machine, same moment, same threads).
 
-    python benchmarks/offline_speed.py [--threads 2] [--seconds 20]
+    python benchmarks/offline_speed.py [--threads 2] [--seconds 20] [--imitation-python PY]
 
 AdVIL at batch 1024 on HalfCheetah-shaped data (obs 26, act 6, 5000 pairs: 5 trajectories),
 moma with 1 network and with 5 stacked seeds, and the reference: a careful eager loop over
 nn.Modules (one policy step, one critic step with autograd's double-backward gradient penalty,
-Adam, clipping). BC at batch 32, moma and an eager loop. Random data of the right shapes: the
-speed does not depend on the values.
+Adam, clipping). BC at batch 32, moma and an eager loop, and, with ``--imitation-python`` (or
+$MOMA_IMITATION_PYTHON), the `imitation` library's BC run by benchmarks/imitation_bc.py in its own
+virtual environment (its docstring says how to make it), between the moma measurements. Random
+data of the right shapes: the speed does not depend on the values.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -108,11 +115,24 @@ def eager_bc(data, batch, seconds):
     return rate(step, seconds)
 
 
+def imitation_bc(python: str, seconds: float, threads: int) -> dict:
+    """imitation's BC steps/s, from benchmarks/imitation_bc.py run by ``python`` (its own venv)."""
+    script = Path(__file__).with_name("imitation_bc.py")
+    out = subprocess.run([python, str(script), "--seconds", str(seconds), "--threads", str(threads)],
+                         capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise SystemExit(f"{script.name} failed under {python}:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--threads", type=int, default=2, help="torch threads (the paper's numbers: this 2-core machine)")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds per measurement")
     p.add_argument("--stack", type=int, default=5, help="seeds stacked")
+    p.add_argument("--imitation-python", default=os.environ.get("MOMA_IMITATION_PYTHON"),
+                   help="python of a venv with `imitation` installed (see benchmarks/imitation_bc.py)")
+    p.add_argument("--only", choices=["advil", "bc"], default=None, help="measure one learner only")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     from moma.algorithms import advil, bc
@@ -121,19 +141,34 @@ def main() -> None:
     cfg_a = advil.Config(progress=False)
     cfg_b = bc.Config(progress=False)
     print(f"torch {torch.__version__}, {args.threads} threads, {args.seconds:.0f} s per measurement")
-    ref = eager_advil(data, 1024, args.seconds)
-    one = moma_rate(advil, cfg_a, data, [0], args.seconds)
-    many = moma_rate(advil, cfg_a, data, list(range(args.stack)), args.seconds)
-    print(f"AdVIL batch 1024   eager reference: {ref:6.1f} updates/s")
-    print(f"AdVIL batch 1024   moma, 1 seed:    {one:6.1f} updates/s  ({one / ref:.2f}x the reference)")
-    print(f"AdVIL batch 1024   moma, {args.stack} seeds:   {many:6.1f} stacked updates/s = {many * args.stack:6.1f} seed-updates/s "
-          f"({many * args.stack / one:.2f}x one seed's throughput)")
-    ref_b = eager_bc(data, 32, args.seconds)
-    one_b = moma_rate(bc, cfg_b, data, [0], args.seconds)
-    many_b = moma_rate(bc, cfg_b, data, list(range(args.stack)), args.seconds)
-    print(f"BC batch 32        eager reference: {ref_b:6.0f} steps/s")
-    print(f"BC batch 32        moma, 1 seed:    {one_b:6.0f} steps/s  ({one_b / ref_b:.2f}x the reference)")
-    print(f"BC batch 32        moma, {args.stack} seeds:   {many_b:6.0f} stacked steps/s = {many_b * args.stack:6.0f} seed-steps/s")
+    if args.only in (None, "advil"):
+        ref = eager_advil(data, 1024, args.seconds)
+        one = moma_rate(advil, cfg_a, data, [0], args.seconds)
+        many = moma_rate(advil, cfg_a, data, list(range(args.stack)), args.seconds)
+        print(f"AdVIL batch 1024   eager reference: {ref:6.1f} updates/s")
+        print(f"AdVIL batch 1024   moma, 1 seed:    {one:6.1f} updates/s  ({one / ref:.2f}x the reference)")
+        print(f"AdVIL batch 1024   moma, {args.stack} seeds:   {many:6.1f} stacked updates/s = {many * args.stack:6.1f} seed-updates/s "
+              f"({many * args.stack / one:.2f}x one seed's throughput)")
+    if args.only in (None, "bc"):
+        ref_b = eager_bc(data, 32, args.seconds)
+        one_b = moma_rate(bc, cfg_b, data, [0], args.seconds)
+        imit = imitation_bc(args.imitation_python, args.seconds, args.threads) if args.imitation_python else None
+        one_b2 = moma_rate(bc, cfg_b, data, [0], args.seconds)  # again after imitation: the load may drift
+        many_b = moma_rate(bc, cfg_b, data, list(range(args.stack)), args.seconds)
+        moma_b = (one_b + one_b2) / 2
+        print(f"BC batch 32        eager reference: {ref_b:6.0f} steps/s")
+        print(f"BC batch 32        moma, 1 seed:    {moma_b:6.0f} steps/s  ({moma_b / ref_b:.2f}x the reference; "
+              f"measured before and after imitation: {one_b:.0f}, {one_b2:.0f})")
+        if imit is not None:
+            d, m = imit["default_policy_steps_per_s"], imit["mlp256_steps_per_s"]
+            print(f"BC batch 32        imitation {imit['imitation_version']} BC, default policy (32x32): {d:6.0f} steps/s "
+                  f"(moma {moma_b / d:.2f}x)")
+            print(f"BC batch 32        imitation {imit['imitation_version']} BC, 256x256 policy:         {m:6.0f} steps/s "
+                  f"(moma {moma_b / m:.2f}x)")
+        else:
+            print("BC batch 32        imitation: not measured (give --imitation-python, see benchmarks/imitation_bc.py)")
+        print(f"BC batch 32        moma, {args.stack} seeds:   {many_b:6.0f} stacked steps/s = {many_b * args.stack:6.0f} seed-steps/s "
+              f"({many_b * args.stack / moma_b:.2f}x one seed's throughput)")
 
 
 if __name__ == "__main__":

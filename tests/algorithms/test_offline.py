@@ -186,3 +186,44 @@ def test_policy_export_matches_the_trained_network(tmp_path):
         unit = torch.tanh(raw) if policy.squash == "tanh" else raw
         expected = data.scaler.from_unit(unit.clamp(-1, 1).numpy())
         torch.testing.assert_close(torch.as_tensor(again.act(obs)), torch.as_tensor(expected), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("seeds", [[0], [0, 1, 2]])
+def test_bc_manual_backward_follows_the_autograd_path(seeds):
+    """BC's graph-free MSE step (the default) trains the same networks as the autograd step."""
+    data = pendulum_data()
+    runs = []
+    for manual in (True, False):
+        learner = bc.BC(small(bc), data, seeds)
+        assert learner.manual_backward
+        learner.manual_backward = manual
+        batches = learner.draw_chunk(20)
+        grads = []
+        for t in range(20):
+            metrics = learner.update(t, {k: v[t] for k, v in batches.items()})
+            grads.append([p.grad.clone() for p in learner.params])
+        runs.append(([p.detach().clone() for p in learner.params], grads, metrics["mse"]))
+    (p_manual, g_manual, mse_manual), (p_auto, g_auto, mse_auto) = runs
+    for step_m, step_a in zip(g_manual, g_auto):
+        for a, b in zip(step_m, step_a):
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    for a, b in zip(p_manual, p_auto):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(mse_manual, mse_auto, rtol=1e-4, atol=1e-6)
+
+
+def test_adam_steps_equal_foreach_adam_with_transposed_gradients():
+    """torch's fused CPU Adam misreads gradients laid out unlike their parameters (stacked bmm
+    backward gives transposed ones); set_grads lays them out so make_adam's step is Adam's."""
+    g = torch.Generator().manual_seed(0)
+    start = torch.randn(3, 16, 5, generator=g)
+    grads = [torch.randn(3, 5, 16, generator=g).transpose(1, 2) for _ in range(3)]  # non-contiguous
+    results = []
+    for make in (O.make_adam, lambda ps, lr: torch.optim.Adam(ps, lr=lr, foreach=False)):
+        p = start.clone().requires_grad_(True)
+        opt = make([p], 1e-3)
+        for grad in grads:
+            O.set_grads([p], [grad])
+            opt.step()
+        results.append(p.detach())
+    torch.testing.assert_close(results[0], results[1])

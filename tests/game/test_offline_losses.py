@@ -167,3 +167,35 @@ def test_absorbing_transitions_by_hand():
     assert out["next_absorbing"].tolist() == [False, True, True, False]
     none = absorbing_transitions(obs, acts, nxt, np.zeros(3, bool))
     assert none["obs"].shape == (3, 2) and not none["next_absorbing"].any()
+
+
+@pytest.mark.parametrize("stacked", [False, True])
+def test_relu_mlp_mse_grads_equal_autograd(stacked):
+    """The hand-written backward of BC's MSE gives autograd's loss and every gradient."""
+    from moma.game.offline import relu_mlp_mse_grads
+
+    g = torch.Generator().manual_seed(3)
+    lead = (4,) if stacked else ()
+    sizes = (5, 7, 6, 3)
+    weights = [torch.randn(*lead, o, i, generator=g, dtype=torch.float64) for i, o in zip(sizes[:-1], sizes[1:])]
+    biases = [torch.randn(*lead, o, generator=g, dtype=torch.float64) for o in sizes[1:]]
+    x = torch.randn(*lead, 9, sizes[0], generator=g, dtype=torch.float64)
+    y = torch.randn(*lead, 9, sizes[-1], generator=g, dtype=torch.float64)
+    loss, grads = relu_mlp_mse_grads(weights, biases, x, y)
+
+    params = [p.clone().requires_grad_(True) for pair in zip(weights, biases) for p in pair]
+    h = x
+    for i in range(len(weights)):
+        w, b = params[2 * i], params[2 * i + 1]
+        h = h @ w.transpose(-1, -2) + b.unsqueeze(-2)
+        if i < len(weights) - 1:
+            h = torch.relu(h)
+    ref, _ = bc_mse_loss(h, y)
+    ref_grads = torch.autograd.grad(ref.sum(), params)
+    assert loss.shape == ref.shape
+    torch.testing.assert_close(loss, ref.detach())
+    assert len(grads) == len(ref_grads)
+    for got, want in zip(grads, ref_grads):
+        assert got.shape == want.shape
+        torch.testing.assert_close(got, want)
+    assert all(not w.requires_grad for w in weights)  # inputs untouched

@@ -62,6 +62,8 @@ class BC:
             self.log_std = torch.zeros(len(self.seeds), data.act_dim, requires_grad=True)
             self.params.append(self.log_std)
         self.opt = O.make_adam(self.params, cfg.lr)
+        # The common case (MSE, no L2) skips autograd: about twice the steps per second at batch 32.
+        self.manual_backward = not data.discrete and not self.gaussian and not cfg.l2_weight
         self.random = O.StackedRandomness(self.seeds)
 
     def draw_chunk(self, chunk: int) -> dict[str, torch.Tensor]:
@@ -71,6 +73,11 @@ class BC:
         cfg = self.cfg
         idx = batch["idx"]
         obs, acts = O.gather(self.data.obs, idx), O.gather(self.data.acts, idx)
+        if self.manual_backward:  # MSE on a ReLU MLP: the backward written out, no graph
+            loss, grads = self.pi.mse_grads(obs, acts)
+            O.set_grads(self.params, grads)
+            self.opt.step()
+            return {"loss": loss, "mse": loss}
         out = self.pi(obs)
         if self.data.discrete:
             loss, metrics = bc_cross_entropy(out, acts)

@@ -219,18 +219,35 @@ class StackedMLP:
         act = torch.relu if self.activation == "relu" else torch.tanh
         last = len(self.weights) - 1
         if self.n_stack == 1 and self.plain_single:  # plain matrix products: less overhead than bmm
-            h = x[0]
+            # views, not x[0] / w[0]: a view's backward is a view, a select's allocates and fills
+            h = x.view(x.shape[1:])
             for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-                h = torch.addmm(b[0], h, w[0].t()) if b is not None else h @ w[0].t()
+                wt = w.view(w.shape[1:]).t()
+                h = torch.addmm(b.view(b.shape[1:]), h, wt) if b is not None else h @ wt
                 if i < last:
                     h = act(h)
-            return h.unsqueeze(0)
+            return h.view(1, *h.shape)
         h = x
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2)) if b is not None else torch.bmm(h, w.transpose(1, 2))
             if i < last:
                 h = act(h)
         return h
+
+    def mse_grads(self, x: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """(S,) MSE losses of the networks' outputs on x (S, B, in) against target (S, B, out),
+        and their gradients in ``parameters()`` order, by the hand-written backward of
+        ``moma.game.offline.relu_mlp_mse_grads`` (ReLU networks with every bias)."""
+        from moma.game.offline import relu_mlp_mse_grads
+
+        if self.activation != "relu" or any(b is None for b in self.biases):
+            raise ConfigError("mse_grads needs a ReLU network with every bias")
+        if self.n_stack == 1 and self.plain_single:
+            loss, grads = relu_mlp_mse_grads([w.detach().view(w.shape[1:]) for w in self.weights],
+                                             [b.detach().view(b.shape[1:]) for b in self.biases],
+                                             x.view(x.shape[1:]), target.view(target.shape[1:]))
+            return loss.view(1), [g.view(1, *g.shape) for g in grads]
+        return relu_mlp_mse_grads([w.detach() for w in self.weights], [b.detach() for b in self.biases], x, target)
 
     def input_gradient(self, x: torch.Tensor) -> torch.Tensor:
         """d net(x) / d x for a one-output network, with a graph to the weights (x: (S, B, in))."""
@@ -271,9 +288,16 @@ class StackedMLP:
 
 
 def make_adam(params: Sequence[torch.Tensor], lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> torch.optim.Adam:
-    """Adam with the multi-tensor step (one fused pass over all parameters). Elementwise, so the
-    S stacked networks are optimised exactly as S separate ones."""
-    return torch.optim.Adam(list(params), lr=lr, betas=betas, eps=eps, foreach=True)
+    """Adam with the fused step (one kernel over all parameters; torch >= 2.4 on CPU), else the
+    multi-tensor one. Elementwise, so the S stacked networks are optimised exactly as S separate
+    ones. The fused step is 2.4x faster than foreach on this model (its per-tensor loops are
+    most of a BC step at batch 32). It needs gradients laid out like their parameters: give them
+    with ``set_grads``."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, betas=betas, eps=eps, fused=True)
+    except (RuntimeError, TypeError, ValueError):  # an older torch without CPU fused Adam
+        return torch.optim.Adam(params, lr=lr, betas=betas, eps=eps, foreach=True)
 
 
 def clip_grad_norm_stacked(params: Sequence[torch.Tensor], max_norm: float) -> torch.Tensor:
@@ -289,8 +313,13 @@ def clip_grad_norm_stacked(params: Sequence[torch.Tensor], max_norm: float) -> t
 
 
 def set_grads(params: Sequence[torch.Tensor], grads: Sequence[torch.Tensor | None]) -> None:
+    """Give each parameter its gradient, laid out in memory as the parameter is.
+
+    The layout matters: torch's fused CPU Adam (``make_adam``) reads a gradient whose strides
+    differ from its parameter's (bmm's backward returns transposed ones for stacked weights) in
+    the wrong order, silently (torch 2.13; tests/algorithms/test_offline.py checks the guard)."""
     for p, g in zip(params, grads):
-        p.grad = g
+        p.grad = g if g is None or g.stride() == p.stride() else g.contiguous()
 
 
 # -- the trainer loop -----------------------------------------------------------------------------

@@ -30,6 +30,38 @@ def bc_mse_loss(pred: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor,
     return loss, {"mse": loss.detach()}
 
 
+def relu_mlp_mse_grads(
+    weights: list[torch.Tensor], biases: list[torch.Tensor], x: torch.Tensor, target: torch.Tensor
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """``bc_mse_loss(mlp(x), target)`` and its gradient for every weight and bias, written out.
+
+    The MLP is ReLU with biases: h_0 = x, h_l = relu(h_{l-1} W_l^T + b_l), out = h_{L-1} W_L^T
+    + b_L. Backward by hand: d out = 2 (out - target) / (B k), then per layer dW = dz^T h,
+    db = sum_B dz, dh = dz W and dz = dh * [h > 0] below. The same numbers as autograd (tested
+    to rounding) without building a graph: at batch 32 autograd's bookkeeping costs about as much
+    as the arithmetic. Weights (out, in) with x (B, in), or stacked (S, out, in) with x (S, B, in);
+    returns the loss (one per network) and the gradients in (w_1, b_1, ..., w_L, b_L) order.
+    """
+    with torch.no_grad():
+        hs = [x]
+        last = len(weights) - 1
+        for i, (w, b) in enumerate(zip(weights, biases)):
+            z = torch.baddbmm(b.unsqueeze(-2), hs[-1], w.transpose(-1, -2)) if w.dim() == 3 else torch.addmm(b, hs[-1], w.t())
+            hs.append(z.clamp_min_(0.0) if i < last else z)
+        diff = hs[-1] - target
+        loss = diff.pow(2).mean(dim=(-2, -1))
+        dz = diff.mul_(2.0 / (diff.shape[-2] * diff.shape[-1]))
+        grads: list[torch.Tensor] = []
+        for i in range(last, -1, -1):
+            h = hs[i]
+            grads.append(dz.sum(-2))
+            grads.append(dz.transpose(-1, -2) @ h)
+            if i > 0:
+                dz = (dz @ weights[i]).mul_(h > 0)
+        grads.reverse()
+    return loss, grads
+
+
 def bc_gaussian_nll(mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, Metrics]:
     """Negative log-likelihood of the expert actions under N(mean, exp(log_std)^2), summed over
     action dimensions and averaged over the batch (imitation's BC on SB3's Gaussian policy).
