@@ -110,3 +110,24 @@ def test_render_draws_paths(tmp_path):
     env.reset()
     image = env.render()
     assert image.ndim == 3 and image.shape[2] == 3
+
+
+def test_straight_score_by_hand():
+    from moma.envs.forest import straight_score
+
+    assert straight_score(one_tree(50.0, 3.0, 2.0)) == 0.0  # the first step's endpoint (50, 5) is inside
+    # tree (50, 12), r 2: from y 0 and 5 the midpoint and endpoint stay outside (the endpoint
+    # (50, 10) is exactly 2 away: not inside); from y 10 the midpoint (50, 12.5) is inside
+    assert straight_score(one_tree(50.0, 12.0, 2.0)) == 10.0
+    assert straight_score(one_tree(80.0, 50.0, 2.0)) == GOAL_Y
+
+
+def test_the_default_layout_is_the_rules_and_has_a_tree_dead_ahead():
+    """The default layout is not picked by hand: it is the first seed whose straight flight
+    crashes on the first step, as the paper's DAgger did; layouts before it do not."""
+    from moma.envs.forest import DEFAULT_LAYOUT_SEED, paper_like_layout_seed, straight_score
+
+    assert paper_like_layout_seed() == DEFAULT_LAYOUT_SEED
+    assert straight_score(Forest.from_seed(DEFAULT_LAYOUT_SEED)) == 0.0
+    assert all(straight_score(Forest.from_seed(s)) > 0 for s in range(DEFAULT_LAYOUT_SEED))
+    np.testing.assert_allclose(ForestEnv().forest.centres, Forest.from_seed(DEFAULT_LAYOUT_SEED).centres)

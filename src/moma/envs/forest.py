@@ -31,7 +31,11 @@ ARENA_X = (0.0, 100.0)
 GOAL_Y = 100.0
 STEP = 5.0
 START = (50.0, 0.0, math.pi / 2)
-DEFAULT_LAYOUT_SEED = 0
+#: The layout every run uses unless told otherwise: ``paper_like_layout_seed()``'s answer (a test
+#: checks it). The authors drew one layout with an unknown seed; their Figure 4 and text ("DAgger
+#: ... crashes into the first tree it sees", 5.5 m on average) need a tree right ahead of the start.
+DEFAULT_LAYOUT_SEED = 5
+PAPER_DEMONSTRATOR_SCORE = 65.0  # the demonstrator's mean score in the authors' runs (Appendix D)
 HEADING_GRID = np.arange(0.0, math.pi, 0.1)  # the demonstrator's candidate headings
 SWERVE = math.pi / 4
 
@@ -169,6 +173,40 @@ class ForestDemonstrator:
             candidates = HEADING_GRID[(grid_blocked == 0) & (np.abs(HEADING_GRID - theta) > SWERVE)]
             actions[i, 0] = rng.choice(candidates) if len(candidates) else theta
         return actions[0] if single else actions
+
+
+def straight_score(forest: Forest) -> float:
+    """The score of flying straight up from the start (what a mean-heading regressor does)."""
+    x, y, heading = START
+    while y < GOAL_Y and not forest.blocked(x, y, heading):
+        y += STEP
+    return min(y, GOAL_Y)
+
+
+def demonstrator_score(layout_seed: int, episodes: int = 100, seed: int = 0) -> float:
+    """The scripted demonstrator's mean score on a layout over ``episodes`` episodes."""
+    env, expert = ForestEnv(layout_seed), ForestDemonstrator(layout_seed, seed=seed)
+    total = 0.0
+    for _ in range(episodes):
+        obs, _ = env.reset()
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(expert.act(obs))
+            total += reward
+            done = terminated or truncated
+    return total / episodes
+
+
+def paper_like_layout_seed(max_seed: int = 1000) -> int:
+    """The first layout seed with a tree dead ahead of the start (flying straight crashes on the
+    first step), as the paper's forest has: its DAgger "crashes into the first tree it sees" and
+    scores 5.5 m on average. Layout 0, say, lets a straight flight reach 10 m, and DAgger there
+    scores about 27. The demonstrator's score is not part of the rule (its spread over 100
+    episodes, about 5, is the size of any difference from the paper's 65); see its docstring."""
+    for seed in range(max_seed):
+        if straight_score(Forest.from_seed(seed)) == 0.0:
+            return seed
+    raise ValueError(f"no layout seed below {max_seed} has a tree dead ahead of the start")
 
 
 def render_forest(forest: Forest, paths=(), labels=None, colors=None, title: str | None = None, ax=None):
