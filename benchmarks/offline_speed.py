@@ -18,7 +18,6 @@ import argparse
 import json
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -62,6 +61,27 @@ def moma_rate(module, cfg, data, seeds, seconds):
         return metrics
 
     return rate(step, seconds)
+
+
+def matmul_gflops(seconds: float) -> float:
+    """This machine's float32 matrix-multiply rate at AdVIL's shapes (1024 x 256 by 256 x 256)."""
+    a, b = torch.randn(1024, 256), torch.randn(256, 256)
+    return 2 * 1024 * 256 * 256 * rate(lambda: a @ b, seconds) / 1e9
+
+
+def advil_gflop_per_update(batch=1024, obs=26, act=6, hidden=256) -> float:
+    """FLOPs of one AdVIL update (moma's, 256x256 networks), counted layer by layer: per sample,
+    the policy step is pi forward and backward (3P) and f forward plus its input gradient (2F),
+    the critic step pi forward (P), f forward and backward on the expert and learner points (2 x 3F)
+    and the gradient penalty (masks, the input gradient and its backward: 4F), less the first-layer
+    input gradients autograd skips; plus the orthogonal regulariser on pi's weights (W^T W, forward
+    and backward), whatever the batch. P, F: multiply-adds of one sample through pi, f. Equal to
+    torch's FlopCounterMode on one update (2.477 GFLOP)."""
+    P = obs * hidden + hidden * hidden + hidden * act
+    F = (obs + act) * hidden + hidden * hidden + hidden
+    per_sample = 4 * P + 12 * F - obs * hidden - 2 * (obs + act) * hidden - 4 * hidden
+    ortho = 3 * (obs * obs * hidden + hidden**3 + hidden * hidden * act)
+    return 2 * (batch * per_sample + ortho) / 1e9
 
 
 def eager_advil(data, batch, seconds):
@@ -145,8 +165,13 @@ def main() -> None:
         ref = eager_advil(data, 1024, args.seconds)
         one = moma_rate(advil, cfg_a, data, [0], args.seconds)
         many = moma_rate(advil, cfg_a, data, list(range(args.stack)), args.seconds)
+        peak = matmul_gflops(min(args.seconds, 5.0))
+        ceiling = peak / advil_gflop_per_update()
+        print(f"AdVIL batch 1024   arithmetic ceiling: {ceiling:6.1f} updates/s ({advil_gflop_per_update():.2f} GFLOP "
+              f"per update at this machine's {peak:.0f} GFLOP/s of 1024x256x256 matmul)")
         print(f"AdVIL batch 1024   eager reference: {ref:6.1f} updates/s")
-        print(f"AdVIL batch 1024   moma, 1 seed:    {one:6.1f} updates/s  ({one / ref:.2f}x the reference)")
+        print(f"AdVIL batch 1024   moma, 1 seed:    {one:6.1f} updates/s  ({one / ref:.2f}x the reference, "
+              f"{one / ceiling:.0%} of the ceiling)")
         print(f"AdVIL batch 1024   moma, {args.stack} seeds:   {many:6.1f} stacked updates/s = {many * args.stack:6.1f} seed-updates/s "
               f"({many * args.stack / one:.2f}x one seed's throughput)")
     if args.only in (None, "bc"):

@@ -212,7 +212,7 @@ def test_bc_manual_backward_follows_the_autograd_path(seeds):
     torch.testing.assert_close(mse_manual, mse_auto, rtol=1e-4, atol=1e-6)
 
 
-def test_adam_steps_equal_foreach_adam_with_transposed_gradients():
+def test_adam_steps_equal_single_tensor_adam_with_transposed_gradients():
     """torch's fused CPU Adam misreads gradients laid out unlike their parameters (stacked bmm
     backward gives transposed ones); set_grads lays them out so make_adam's step is Adam's."""
     g = torch.Generator().manual_seed(0)

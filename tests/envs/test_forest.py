@@ -131,3 +131,20 @@ def test_the_default_layout_is_the_rules_and_has_a_tree_dead_ahead():
     assert straight_score(Forest.from_seed(DEFAULT_LAYOUT_SEED)) == 0.0
     assert all(straight_score(Forest.from_seed(s)) > 0 for s in range(DEFAULT_LAYOUT_SEED))
     np.testing.assert_allclose(ForestEnv().forest.centres, Forest.from_seed(DEFAULT_LAYOUT_SEED).centres)
+
+
+def test_demonstrator_score_is_the_mean_of_its_episodes():
+    from moma.envs.forest import demonstrator_score
+
+    env, expert = ForestEnv(), ForestDemonstrator(seed=3)
+    scores = []
+    for _ in range(4):
+        obs, _ = env.reset()
+        done, total = False, 0.0
+        while not done:
+            obs, r, term, trunc, info = env.step(expert.act(obs))
+            total += r
+            done = term or trunc
+        assert total == pytest.approx(info["score"])
+        scores.append(total)
+    assert demonstrator_score(ForestEnv().layout_seed, episodes=4, seed=3) == pytest.approx(np.mean(scores))

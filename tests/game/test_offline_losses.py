@@ -181,7 +181,10 @@ def test_relu_mlp_mse_grads_equal_autograd(stacked):
     biases = [torch.randn(*lead, o, generator=g, dtype=torch.float64) for o in sizes[1:]]
     x = torch.randn(*lead, 9, sizes[0], generator=g, dtype=torch.float64)
     y = torch.randn(*lead, 9, sizes[-1], generator=g, dtype=torch.float64)
+    before = [t.clone() for t in (*weights, *biases, x, y)]
     loss, grads = relu_mlp_mse_grads(weights, biases, x, y)
+    for t, b in zip((*weights, *biases, x, y), before):  # the inputs are left as they were
+        assert torch.equal(t, b)
 
     params = [p.clone().requires_grad_(True) for pair in zip(weights, biases) for p in pair]
     h = x
@@ -198,4 +201,3 @@ def test_relu_mlp_mse_grads_equal_autograd(stacked):
     for got, want in zip(grads, ref_grads):
         assert got.shape == want.shape
         torch.testing.assert_close(got, want)
-    assert all(not w.requires_grad for w in weights)  # inputs untouched

@@ -175,8 +175,8 @@ class AdVIL:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.pi.load_state_dict(state["pi"])
         self.f.load_state_dict(state["f"])
-        self.opt_pi.load_state_dict(state["opt_pi"])
-        self.opt_f.load_state_dict(state["opt_f"])
+        O.load_adam_state(self.opt_pi, state["opt_pi"])
+        O.load_adam_state(self.opt_f, state["opt_f"])
         self.random.load_state_dict(state["random"])
 
 

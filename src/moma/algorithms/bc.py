@@ -62,7 +62,7 @@ class BC:
             self.log_std = torch.zeros(len(self.seeds), data.act_dim, requires_grad=True)
             self.params.append(self.log_std)
         self.opt = O.make_adam(self.params, cfg.lr)
-        # The common case (MSE, no L2) skips autograd: about twice the steps per second at batch 32.
+        # The common case (MSE, no L2) skips autograd: about 1.25x the steps per CPU second at batch 32.
         self.manual_backward = not data.discrete and not self.gaussian and not cfg.l2_weight
         self.random = O.StackedRandomness(self.seeds)
 
@@ -123,7 +123,7 @@ class BC:
         if self.gaussian:
             with torch.no_grad():
                 self.log_std.copy_(state["log_std"])
-        self.opt.load_state_dict(state["opt"])
+        O.load_adam_state(self.opt, state["opt"])
         self.random.load_state_dict(state["random"])
 
 

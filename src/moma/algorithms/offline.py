@@ -255,7 +255,9 @@ class StackedMLP:
             from moma.game.penalties import relu_mlp_input_gradient
 
             if self.n_stack == 1 and self.plain_single:
-                return relu_mlp_input_gradient([w[0] for w in self.weights], [None if b is None else b[0] for b in self.biases], x[0]).unsqueeze(0)
+                g = relu_mlp_input_gradient([w.view(w.shape[1:]) for w in self.weights],
+                                            [None if b is None else b.view(b.shape[1:]) for b in self.biases], x.view(x.shape[1:]))
+                return g.view(1, *g.shape)
             return relu_mlp_input_gradient(self.weights, self.biases, x)
         x = x.detach().requires_grad_(True)
         (g,) = torch.autograd.grad(self(x).sum(), x, create_graph=True)
@@ -300,6 +302,16 @@ def make_adam(params: Sequence[torch.Tensor], lr: float, betas: tuple[float, flo
         return torch.optim.Adam(params, lr=lr, betas=betas, eps=eps, foreach=True)
 
 
+def load_adam_state(opt: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+    """Restore an optimiser made by ``make_adam`` from a checkpoint, keeping this torch's step
+    kind: a checkpoint carries its ``fused``/``foreach`` flags, and a fused one loaded where CPU
+    fused Adam does not exist would fail at its first step."""
+    kinds = [(g.get("fused"), g.get("foreach")) for g in opt.param_groups]
+    opt.load_state_dict(state)
+    for group, (fused, foreach) in zip(opt.param_groups, kinds):
+        group["fused"], group["foreach"] = fused, foreach
+
+
 def clip_grad_norm_stacked(params: Sequence[torch.Tensor], max_norm: float) -> torch.Tensor:
     """Clip each stacked network's gradient to ``max_norm`` (the norm over all its parameters,
     ``torch.nn.utils.clip_grad_norm_``'s rule per network). Returns the (S,) norms before clipping."""
@@ -319,7 +331,7 @@ def set_grads(params: Sequence[torch.Tensor], grads: Sequence[torch.Tensor | Non
     differ from its parameter's (bmm's backward returns transposed ones for stacked weights) in
     the wrong order, silently (torch 2.13; tests/algorithms/test_offline.py checks the guard)."""
     for p, g in zip(params, grads):
-        p.grad = g if g is None or g.stride() == p.stride() else g.contiguous()
+        p.grad = g if g is None or g.stride() == p.stride() else torch.empty_like(p).copy_(g)
 
 
 # -- the trainer loop -----------------------------------------------------------------------------

@@ -195,8 +195,8 @@ class ValueDICE:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.pi.load_state_dict(state["pi"])
         self.nu.load_state_dict(state["nu"])
-        self.opt_pi.load_state_dict(state["opt_pi"])
-        self.opt_nu.load_state_dict(state["opt_nu"])
+        O.load_adam_state(self.opt_pi, state["opt_pi"])
+        O.load_adam_state(self.opt_nu, state["opt_nu"])
         self.random.load_state_dict(state["random"])
 
 

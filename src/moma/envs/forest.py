@@ -35,7 +35,6 @@ START = (50.0, 0.0, math.pi / 2)
 #: checks it). The authors drew one layout with an unknown seed; their Figure 4 and text ("DAgger
 #: ... crashes into the first tree it sees", 5.5 m on average) need a tree right ahead of the start.
 DEFAULT_LAYOUT_SEED = 5
-PAPER_DEMONSTRATOR_SCORE = 65.0  # the demonstrator's mean score in the authors' runs (Appendix D)
 HEADING_GRID = np.arange(0.0, math.pi, 0.1)  # the demonstrator's candidate headings
 SWERVE = math.pi / 4
 
@@ -201,8 +200,9 @@ def paper_like_layout_seed(max_seed: int = 1000) -> int:
     """The first layout seed with a tree dead ahead of the start (flying straight crashes on the
     first step), as the paper's forest has: its DAgger "crashes into the first tree it sees" and
     scores 5.5 m on average. Layout 0, say, lets a straight flight reach 10 m, and DAgger there
-    scores about 27. The demonstrator's score is not part of the rule (its spread over 100
-    episodes, about 5, is the size of any difference from the paper's 65); see its docstring."""
+    scores about 27. The demonstrator's score is not part of the rule: its standard error over 100
+    episodes, about 5, is the size of any difference from the paper's 65 (``demonstrator_score``:
+    60.5 on layout 5 over 600 episodes, 60.4 on layout 0 over 100)."""
     for seed in range(max_seed):
         if straight_score(Forest.from_seed(seed)) == 0.0:
             return seed
