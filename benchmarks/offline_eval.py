@@ -25,6 +25,8 @@ def main() -> None:
     p.add_argument("out", type=Path)
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--key", default="pi_loss")
+    p.add_argument("--every", type=int, default=0,
+                   help="evaluate only snapshots at multiples of this many steps, the last one and the detector's pick (0: all)")
     args = p.parse_args()
     torch.set_num_threads(1)
     from moma.algorithms.collapse import CollapseDetector
@@ -40,19 +42,30 @@ def main() -> None:
             if line.strip():
                 d = json.loads(line)
                 done[(d["seed"], d["step"])] = d["mean"]
-    with open(evals_path, "a") as handle:
-        for snap in sorted(args.out.glob("seed_*/step_*.zip")):
-            seed, step = int(snap.parent.name[5:]), int(snap.stem[5:])
-            if (seed, step) not in done:
-                returns = evaluate_policy(load_policy(snap), env, args.episodes, 1_000_000)
-                done[(seed, step)] = sum(returns) / len(returns)
-                handle.write(json.dumps({"seed": seed, "step": step, "mean": done[(seed, step)], "returns": returns}) + "\n")
-                handle.flush()
     curves = collections.defaultdict(list)
     with open(args.out / "curve.csv") as handle:
         for row in csv.DictReader(handle):
             if row["metric"] == args.key:
                 curves[int(row["seed"])].append((int(row["step"]), float(row["value"])))
+    snaps = collections.defaultdict(dict)
+    for snap in args.out.glob("seed_*/step_*.zip"):
+        snaps[int(snap.parent.name[5:])][int(snap.stem[5:])] = snap
+    wanted = set()
+    for seed, by_step in snaps.items():
+        steps = sorted(by_step)
+        wanted |= {(seed, s) for s in steps if not args.every or s % args.every == 0 or s == steps[-1]}
+        curve = curves.get(seed, [])
+        chosen = CollapseDetector.replay([v for _, v in curve], [s for s, _ in curve]).chosen_step()
+        if chosen is not None and any(s <= chosen for s in steps):
+            wanted.add((seed, max(s for s in steps if s <= chosen)))
+    with open(evals_path, "a") as handle:
+        for seed, step in sorted(wanted):
+            snap = snaps[seed][step]
+            if (seed, step) not in done:
+                returns = evaluate_policy(load_policy(snap), env, args.episodes, 1_000_000)
+                done[(seed, step)] = sum(returns) / len(returns)
+                handle.write(json.dumps({"seed": seed, "step": step, "mean": done[(seed, step)], "returns": returns}) + "\n")
+                handle.flush()
     for seed in sorted({s for s, _ in done}):
         points = sorted((st, j) for (s, st), j in done.items() if s == seed)
         curve = curves.get(seed, [])
