@@ -292,9 +292,9 @@ class StackedMLP:
 def make_adam(params: Sequence[torch.Tensor], lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> torch.optim.Adam:
     """Adam with the fused step (one kernel over all parameters; torch >= 2.4 on CPU), else the
     multi-tensor one. Elementwise, so the S stacked networks are optimised exactly as S separate
-    ones. The fused step is 2.4x faster than foreach on this model (its per-tensor loops are
-    most of a BC step at batch 32). It needs gradients laid out like their parameters: give them
-    with ``set_grads``."""
+    ones. On BC's 74k parameters a fused step took 446 us against foreach's 1,073 (wall time, a
+    loaded 2-core machine). It needs gradients laid out like their parameters: give them with
+    ``set_grads``."""
     params = list(params)
     try:
         return torch.optim.Adam(params, lr=lr, betas=betas, eps=eps, fused=True)

@@ -38,8 +38,8 @@ def relu_mlp_mse_grads(
     The MLP is ReLU with biases: h_0 = x, h_l = relu(h_{l-1} W_l^T + b_l), out = h_{L-1} W_L^T
     + b_L. Backward by hand: d out = 2 (out - target) / (B k), then per layer dW = dz^T h,
     db = sum_B dz, dh = dz W and dz = dh * [h > 0] below. The same numbers as autograd (tested
-    to rounding) without building a graph: at batch 32 autograd's bookkeeping costs about as much
-    as the arithmetic. Weights (out, in) with x (B, in), or stacked (S, out, in) with x (S, B, in);
+    to rounding) without building a graph: at batch 32 that bookkeeping is about a fifth of a BC
+    step (1.25x the steps per CPU second without it). Weights (out, in) with x (B, in), or stacked (S, out, in) with x (S, B, in);
     returns the loss (one per network) and the gradients in (w_1, b_1, ..., w_L, b_L) order.
     """
     with torch.no_grad():
