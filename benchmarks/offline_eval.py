@@ -50,12 +50,12 @@ def main() -> None:
     snaps = collections.defaultdict(dict)
     for snap in args.out.glob("seed_*/step_*.zip"):
         snaps[int(snap.parent.name[5:])][int(snap.stem[5:])] = snap
+    detectors = {seed: CollapseDetector.replay([v for _, v in c], [s for s, _ in c]) for seed, c in curves.items()}
     wanted = set()
     for seed, by_step in snaps.items():
         steps = sorted(by_step)
         wanted |= {(seed, s) for s in steps if not args.every or s % args.every == 0 or s == steps[-1]}
-        curve = curves.get(seed, [])
-        chosen = CollapseDetector.replay([v for _, v in curve], [s for s, _ in curve]).chosen_step()
+        chosen = detectors[seed].chosen_step() if seed in detectors else None
         if chosen is not None and any(s <= chosen for s in steps):
             wanted.add((seed, max(s for s in steps if s <= chosen)))
     with open(evals_path, "a") as handle:
@@ -68,8 +68,7 @@ def main() -> None:
                 handle.flush()
     for seed in sorted({s for s, _ in done}):
         points = sorted((st, j) for (s, st), j in done.items() if s == seed)
-        curve = curves.get(seed, [])
-        det = CollapseDetector.replay([v for _, v in curve], [s for s, _ in curve])
+        det = detectors.get(seed) or CollapseDetector.replay([], [])
         chosen = det.chosen_step()
         pick = [pt for pt in points if chosen is not None and pt[0] <= chosen]
         print(f"seed {seed}: " + ", ".join(f"{st}: {j:.0f}" for st, j in points))
