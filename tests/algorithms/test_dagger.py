@@ -35,6 +35,27 @@ def test_mse_is_taken_in_the_unit_action_space_by_hand():
     assert loss.item() == pytest.approx(0.625, rel=1e-6)
 
 
+def test_linear_head_keeps_its_gradient_past_the_bounds_and_acts_inside_them():
+    first = _round([[50.0, 0.0, math.pi / 2, 0.0]], [[math.pi / 2]])
+    obs = torch.tensor(first.obs)
+    losses = {}
+    for squash in ("tanh", "none"):
+        learner = dagger.DAgger(dagger.config_for(FOREST, squash=squash), FOREST, first)
+        _zero_last_layer(learner.policy)
+        with torch.no_grad():
+            learner.policy.net[-1].bias.fill_(3.0)  # unit action 3 (none) or tanh(3) (tanh), target unit 0
+        loss, _ = learner.supervised_loss(obs, torch.tensor([[math.pi / 2]]))
+        loss.backward()
+        losses[squash] = (loss.item(), learner.policy.net[-1].bias.grad.item())
+        heading = math.pi if squash == "none" else math.pi / 2 * (1 + math.tanh(3.0))  # none: clipped to the bound
+        assert learner.policy.act(first.obs[0]) == pytest.approx([heading], rel=1e-6)
+    assert losses["none"] == pytest.approx((9.0, 6.0))  # (3 - 0)^2 and its derivative 2 * 3
+    t = math.tanh(3.0)
+    assert losses["tanh"] == pytest.approx((t**2, 2 * t * (1 - t**2)), rel=1e-5)  # the saturated head: gradient 0.02
+    with pytest.raises(ConfigError, match="squash must be"):
+        dagger.Config(squash="sigmoid")
+
+
 def test_cross_entropy_on_discrete_actions_by_hand():
     first = _round(np.zeros((2, 4)), np.array([0, 1]))
     learner = dagger.DAgger(dagger.config_for("CartPole-v1"), "CartPole-v1", first)

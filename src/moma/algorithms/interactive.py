@@ -327,6 +327,7 @@ def check_common_config(cfg: Any, name: str) -> None:
     need(cfg.max_samples is None or cfg.max_samples >= 1, "max_samples", "at least 1 or None")
     need(len(cfg.hidden) >= 1 and all(int(h) >= 1 for h in cfg.hidden), "hidden", "a list of positive sizes")
     need(cfg.activation in ("relu", "tanh", "elu"), "activation", "relu, tanh or elu")
+    need(cfg.squash in ("tanh", "none"), "squash", "tanh or none")
     need(isinstance(cfg.expert, str) and bool(cfg.expert), "expert", "auto, paper, forest or a path")
 
 
@@ -535,7 +536,8 @@ def make_learner_policy(cfg: Any, env_id: str, first: RoundData):
         obs = first.obs.reshape(len(first.obs), -1).astype(np.float64)
         # a floor on the spread: a coordinate that never moved in round 0 (the forest's bit) is not blown up
         normalizer = Normalizer(obs.mean(0), np.maximum(obs.std(0), 1e-2))
-    return MomaPolicy(obs_space, act_space, hidden=tuple(cfg.hidden), activation=cfg.activation, obs_normalizer=normalizer)
+    return MomaPolicy(obs_space, act_space, hidden=tuple(cfg.hidden), activation=cfg.activation, squash=cfg.squash,
+                      obs_normalizer=normalizer)
 
 
 def action_representation(policy, obs: torch.Tensor) -> torch.Tensor:
