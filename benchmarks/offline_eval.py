@@ -7,6 +7,10 @@ Reads OUT/curve.csv and OUT/seed_K/step_N.zip (written by offline_quality.py), e
 snapshot not yet in OUT/evals.jsonl, replays the detector on each seed's policy-loss curve, and
 prints, per seed, every snapshot's J, the detector's choice (the latest snapshot at or before its
 chosen step) and the last iterate.
+
+``--average-from STEP`` also evaluates, per seed, the uniform average of the policy parameters of
+every snapshot at or after STEP (an averaged iterate: in a game, no-regret play converges on
+average while the last iterate may cycle). Like the detector, the rule needs no environment.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ def main() -> None:
     p.add_argument("--key", default="pi_loss")
     p.add_argument("--every", type=int, default=0,
                    help="evaluate only snapshots at multiples of this many steps, the last one and the detector's pick (0: all)")
+    p.add_argument("--average-from", type=int, default=None,
+                   help="also evaluate the parameter average of the snapshots at or after this step, per seed")
     args = p.parse_args()
     torch.set_num_threads(1)
     from moma.algorithms.collapse import CollapseDetector
@@ -66,6 +72,22 @@ def main() -> None:
                 done[(seed, step)] = sum(returns) / len(returns)
                 handle.write(json.dumps({"seed": seed, "step": step, "mean": done[(seed, step)], "returns": returns}) + "\n")
                 handle.flush()
+    averages = {}
+    if args.average_from is not None:
+        for seed, by_step in sorted(snaps.items()):
+            steps = sorted(s for s in by_step if s >= args.average_from)
+            if not steps:
+                continue
+            key = f"average_from_{args.average_from}_to_{steps[-1]}"
+            if (seed, key) not in done:
+                policy = average_policies([load_policy(by_step[s]) for s in steps])
+                returns = evaluate_policy(policy, env, args.episodes, 1_000_000)
+                done[(seed, key)] = sum(returns) / len(returns)
+                with open(evals_path, "a") as handle:
+                    handle.write(json.dumps({"seed": seed, "step": key, "n_snapshots": len(steps), "mean": done[(seed, key)],
+                                             "returns": returns}) + "\n")
+            averages[seed] = (key, len(steps), done[(seed, key)])
+    done = {k: v for k, v in done.items() if isinstance(k[1], int)}  # the snapshots' own points
     for seed in sorted({s for s, _ in done}):
         points = sorted((st, j) for (s, st), j in done.items() if s == seed)
         det = detectors.get(seed) or CollapseDetector.replay([], [])
@@ -75,6 +97,20 @@ def main() -> None:
         print(f"  last iterate (step {points[-1][0]}): {points[-1][1]:.1f}; detector: "
               + (f"collapse at {det.onset}, choice step {chosen} -> snapshot {pick[-1][0]}: {pick[-1][1]:.1f}" if pick
                  else "no collapse (keeps the last iterate)"))
+        if seed in averages:
+            key, n, j = averages[seed]
+            print(f"  parameter average of {n} snapshots ({key}): {j:.1f}")
+
+
+def average_policies(policies):
+    """A copy of the first policy whose parameters and buffers are the mean of all the policies'."""
+    import copy
+
+    states = [p.state_dict() for p in policies]
+    mean = {k: torch.stack([s[k].float() for s in states]).mean(0).to(states[0][k].dtype) for k in states[0]}
+    out = copy.deepcopy(policies[0])
+    out.load_state_dict(mean)
+    return out
 
 
 if __name__ == "__main__":
