@@ -60,6 +60,17 @@ def test_bit_crash_reads_the_observation_and_is_constant_in_the_heading():
     assert a.grad.abs().sum().item() == 0.0
 
 
+def test_forest_moments_read_the_heading_the_env_flies():
+    m = ForestMoments(crash="soft")
+    obs = torch.tensor([[50.0, 0.0, math.pi / 2, 1.0], [50.0, 0.0, math.pi / 2, 1.0]])
+    proposed = torch.tensor([[4.0], [-1.0]], requires_grad=True)  # the env clips these to pi and 0
+    out = m(obs, proposed)
+    assert torch.allclose(out, m(obs, torch.tensor([[math.pi], [0.0]])))
+    assert out[:, -1].tolist() == pytest.approx([math.pi / 2, math.pi / 2])  # |clipped heading - theta|
+    out.sum().backward()
+    assert proposed.grad.abs().max().item() == 0.0  # no gradient from past the bounds
+
+
 def test_forest_moments_reject_unknown_modes():
     with pytest.raises(ConfigError, match="crash must be one of"):
         ForestMoments(crash="maybe")

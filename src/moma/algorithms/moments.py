@@ -109,7 +109,9 @@ class ForestMoments:
 
     def __call__(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         obs = obs.float()
-        heading = action.reshape(len(action), -1)[:, 0].float()
+        # the heading the drone flies: the env clips the action to [0, pi] (a linear policy head can
+        # propose more; the clamp passes no gradient past the bounds, where the env ignores the excess)
+        heading = action.reshape(len(action), -1)[:, 0].float().clamp(0.0, math.pi)
         theta = obs[:, 2]
         crash = self.crash_indicator(obs, heading)
         change = (heading - theta).abs()
