@@ -63,7 +63,7 @@ class Config:
     hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "policy hidden sizes (Appendix D: two layers of 64)"})
     f_hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "discriminator hidden sizes (Appendix D: 64; 32 on the forest)"})
     activation: str = field(default="relu", metadata={"help": "hidden activation of both networks: relu, tanh or elu"})
-    squash: str = field(default="tanh", metadata={"help": "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting; the forest's preset)"})
+    squash: str = field(default="tanh", metadata={"help": "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)"})
     gp_weight: float = field(default=5.0, metadata={"help": "f gradient penalty weight (Tables 12 and 14: 5)"})
     gp_target: float = field(default=0.0, metadata={"help": "f gradient penalty target (Tables 12 and 14: 0)"})
     bc_scale: float = field(default=1.0, metadata={"help": "scale of the BC term on round 0's expert data (Table 12: 1; Table 14: 5e-2)"})

@@ -48,7 +48,7 @@ class Config:
     lr: float = field(default=3e-4, metadata={"help": "Adam learning rate (Appendix D: 3e-4)"})
     hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "policy hidden sizes (Appendix D: two layers of 64)"})
     activation: str = field(default="relu", metadata={"help": "hidden activation: relu, tanh or elu"})
-    squash: str = field(default="tanh", metadata={"help": "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting; the forest's preset)"})
+    squash: str = field(default="tanh", metadata={"help": "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)"})
     loss: str = field(default="auto", metadata={"help": "supervised loss: auto (ce for discrete, mse for continuous), ce or mse"})
     max_samples: int | None = field(default=None, metadata={"help": "cap on the aggregated samples (oldest dropped first; none: no cap)"})
     warm_start: bool = field(default=True, metadata={"help": "keep training the same network across rounds (false: re-initialise every round)"})
