@@ -64,14 +64,16 @@ def main() -> None:
         chosen = detectors[seed].chosen_step() if seed in detectors else None
         if chosen is not None and any(s <= chosen for s in steps):
             wanted.add((seed, max(s for s in steps if s <= chosen)))
-    with open(evals_path, "a") as handle:
-        for seed, step in sorted(wanted):
-            snap = snaps[seed][step]
-            if (seed, step) not in done:
-                returns = evaluate_policy(load_policy(snap), env, args.episodes, 1_000_000)
-                done[(seed, step)] = sum(returns) / len(returns)
-                handle.write(json.dumps({"seed": seed, "step": step, "mean": done[(seed, step)], "returns": returns}) + "\n")
-                handle.flush()
+    def record(seed, step, policy, **extra):
+        """Evaluate ``policy``, keep its mean in ``done`` and append it to evals.jsonl."""
+        returns = evaluate_policy(policy, env, args.episodes, 1_000_000)
+        done[(seed, step)] = sum(returns) / len(returns)
+        with open(evals_path, "a") as handle:
+            handle.write(json.dumps({"seed": seed, "step": step, **extra, "mean": done[(seed, step)], "returns": returns}) + "\n")
+
+    for seed, step in sorted(wanted):
+        if (seed, step) not in done:
+            record(seed, step, load_policy(snaps[seed][step]))
     averages = {}
     if args.average_from is not None:
         for seed, by_step in sorted(snaps.items()):
@@ -80,12 +82,7 @@ def main() -> None:
                 continue
             key = f"average_from_{args.average_from}_to_{steps[-1]}"
             if (seed, key) not in done:
-                policy = average_policies([load_policy(by_step[s]) for s in steps])
-                returns = evaluate_policy(policy, env, args.episodes, 1_000_000)
-                done[(seed, key)] = sum(returns) / len(returns)
-                with open(evals_path, "a") as handle:
-                    handle.write(json.dumps({"seed": seed, "step": key, "n_snapshots": len(steps), "mean": done[(seed, key)],
-                                             "returns": returns}) + "\n")
+                record(seed, key, average_policies([load_policy(by_step[s]) for s in steps]), n_snapshots=len(steps))
             averages[seed] = (key, len(steps), done[(seed, key)])
     done = {k: v for k, v in done.items() if isinstance(k[1], int)}  # the snapshots' own points
     for seed in sorted({s for s, _ in done}):
