@@ -64,3 +64,42 @@ def test_cli(pendulum_demos, tmp_path):
     assert (run / "policy.zip").exists()
     cfg = json.loads((run / "config.json").read_text())["config"]
     assert cfg["sampling"] == "balanced" and cfg["hidden"] == [16, 16]
+
+
+def test_restarting_schedule_by_hand():
+    from moma.algorithms.online import LinearSchedule
+
+    plain, sawtooth = LinearSchedule(1.0), LinearSchedule(1.0, period=100, total_timesteps=400)
+    assert plain(0.25) == 0.25
+    # progress_remaining = 1 - steps / 400; the learning rate restarts at steps 100, 200, 300
+    for steps, lr in [(0, 1.0), (50, 0.5), (99, 0.01), (100, 1.0), (150, 0.5), (399, 0.01)]:
+        assert sawtooth(1.0 - steps / 400) == pytest.approx(lr)
+
+
+def test_restarts_warm_up_again_as_repeated_learn_calls_do(pendulum_demos, tmp_path):
+    """restart_every=100 with learning_starts=50 and rollouts of 16 steps: the rollouts ending at
+    112, 208, 304 and 400 cross a multiple of 100, so SB3 waits 50 steps after each before its next
+    update. Updates follow the rollouts ending at 64, 80, 96; 176, 192; 272, 288; 368, 384:
+    9 updates of 2 gradient steps (44 without restarts)."""
+    from moma.algorithms.online import run_learner
+
+    from .test_online import make_ctx
+
+    for restart_every, n_updates, starts in [(None, 44, 50), (100, 18, 450)]:
+        spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2,
+                       overrides={**TINY, "f_update_freq": 100, "restart_every": restart_every})
+        ctx = make_ctx(spec, tmp_path / str(restart_every))
+        cfg = ctx.config(adril.Config())
+        model = adril.build(spec, cfg)
+        try:
+            run_learner(model, spec, cfg, ctx)
+        finally:
+            ctx.logger.close()
+        assert model._n_updates == n_updates
+        assert model.learning_starts == starts
+
+
+def test_resume_with_restarts_gives_the_same_updates(pendulum_demos, tmp_path):
+    spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2,
+                   overrides={**TINY, "f_update_freq": 100, "restart_every": 100})
+    check_resume_is_exact(adril, spec, tmp_path)

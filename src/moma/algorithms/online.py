@@ -50,7 +50,7 @@ KERNELS = ("indicator", "gaussian")
 
 # Counters of SB3 algorithms that decide later updates (learning-rate progress, DQN's target
 # updates and exploration); saved and restored by name where the algorithm has them.
-_COUNTERS = ("num_timesteps", "_episode_num", "_n_updates", "_n_calls", "exploration_rate", "_current_progress_remaining")
+_COUNTERS = ("num_timesteps", "_episode_num", "_n_updates", "_n_calls", "exploration_rate", "_current_progress_remaining", "learning_starts")
 
 
 # -- the learners' settings ---------------------------------------------------------------------
@@ -73,7 +73,12 @@ class OffPolicyConfig:
     train_freq: int = 64  # Tables 9 and 10
     gradient_steps: int = 64  # Tables 9 and 10
     learning_rate: float = 7.3e-4  # Tables 9 and 10: linear schedule from 7.3e-4
-    lr_schedule: str = "linear"  # "linear" (to 0 at total_timesteps) or "constant"
+    lr_schedule: str = "linear"  # "linear" (to 0 at total_timesteps, or at each restart) or "constant"
+    # None: one SB3 learn() call for the whole run. N: what the authors' code does, which calls
+    # learn() anew every N env steps (AdRIL: 1250, one round; SQIL: 25,000, one evaluation): each
+    # call restarts the linear schedule from learning_rate, resets the envs and takes
+    # learning_starts random-action steps without updates (``RestartCallback``).
+    restart_every: int | None = None
     hidden: tuple[int, ...] = (256, 256)  # C.2: 256 x 2 ReLU for every learner
     batch_size: int = 256  # SB3's SAC default (the authors kept it)
     buffer_size: int = 1_000_000  # SB3's default (the authors kept it); learner rows only
@@ -102,16 +107,28 @@ def check_offpolicy_config(cfg: OffPolicyConfig) -> None:
             raise ConfigError(f"{name} must be at least 1, got {getattr(cfg, name)}")
     if cfg.temperature <= 0:
         raise ConfigError(f"temperature must be positive, got {cfg.temperature}")
+    if cfg.restart_every is not None and cfg.restart_every < 1:
+        raise ConfigError(f"restart_every must be None or at least 1, got {cfg.restart_every}")
 
 
 class LinearSchedule:
-    """SB3 learning-rate schedule: ``initial * progress_remaining`` (1 at the start, 0 at the end)."""
+    """SB3 learning-rate schedule: ``initial * progress_remaining`` (1 at the start, 0 at the end).
 
-    def __init__(self, initial: float):
-        self.initial = float(initial)
+    With ``period`` (and the run's ``total_timesteps``) it restarts every ``period`` env steps,
+    as when SB3's ``learn(period)`` is called again and again: ``initial * (1 - t / period)``
+    with t the steps since the last multiple of ``period``.
+    """
+
+    def __init__(self, initial: float, period: int | None = None, total_timesteps: int | None = None):
+        if period is not None and (total_timesteps is None or period < 1):
+            raise ValueError("a restarting LinearSchedule needs period >= 1 and total_timesteps")
+        self.initial, self.period, self.total = float(initial), period, total_timesteps
 
     def __call__(self, progress_remaining: float) -> float:
-        return self.initial * progress_remaining
+        if self.period is None:
+            return self.initial * progress_remaining
+        steps = round((1.0 - progress_remaining) * self.total)  # SB3's progress is steps / total
+        return self.initial * (1.0 - (steps % self.period) / self.period)
 
 
 # -- expert data ----------------------------------------------------------------------------------
@@ -424,8 +441,11 @@ def make_offpolicy_learner(env_id: str, cfg: OffPolicyConfig, seed: int, buffer_
     env = make_sb3_vec_env(env_id, n_envs)
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device="cpu", verbose=0)
+    def schedule(initial: float):
+        return LinearSchedule(initial, cfg.restart_every, cfg.total_timesteps) if cfg.lr_schedule == "linear" else initial
+
     if discrete:
-        lr = LinearSchedule(cfg.dqn_learning_rate) if cfg.lr_schedule == "linear" else cfg.dqn_learning_rate
+        lr = schedule(cfg.dqn_learning_rate)
         return DQN(
             boltzmann_dqn_policy(cfg.temperature), env, learning_rate=lr, buffer_size=cfg.buffer_size,
             learning_starts=cfg.dqn_learning_starts, batch_size=cfg.dqn_batch_size, gamma=cfg.dqn_gamma,
@@ -433,7 +453,7 @@ def make_offpolicy_learner(env_id: str, cfg: OffPolicyConfig, seed: int, buffer_
             exploration_initial_eps=0.0, exploration_final_eps=0.0,
             policy_kwargs=dict(net_arch=list(cfg.discrete_hidden)), **kwargs,
         )
-    lr = LinearSchedule(cfg.learning_rate) if cfg.lr_schedule == "linear" else cfg.learning_rate
+    lr = schedule(cfg.learning_rate)
     return SAC(
         "MlpPolicy", env, learning_rate=lr, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
         batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq,
@@ -626,6 +646,38 @@ class OnlineCallback(BaseCallback):
         reset_training_envs(self.model, boundary_seed(self.spec.seed, self.index))
 
 
+class RestartCallback(BaseCallback):
+    """What calling SB3's ``learn()`` anew every ``every`` env steps does (the authors' loop), in
+    one ``learn()``: at the end of the rollout that crosses a multiple of ``every``, reset the
+    training envs (seeded from the run's seed and the restart's index) and set SB3's own
+    ``learning_starts`` ``warmup`` steps ahead, so that SB3 acts at random and makes no update for
+    that many steps (the learning-rate schedule restarts by itself: ``LinearSchedule(period)``).
+    Its only state is ``learning_starts``, checkpointed with SB3's counters."""
+
+    def __init__(self, every: int, warmup: int, seed: int):
+        super().__init__(verbose=0)
+        self.every, self.warmup, self.seed = int(every), int(warmup), int(seed)
+        self.restarts = 0
+
+    def _on_training_start(self) -> None:
+        self.restarts = self.model.num_timesteps // self.every
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        k = self.model.num_timesteps // self.every
+        if k > self.restarts:
+            self.restarts = k
+            reset_training_envs(self.model, restart_seed(self.seed, k))
+            self.model.learning_starts = self.model.num_timesteps + self.warmup
+
+
+def restart_seed(seed: int, index: int) -> int:
+    """Seed of the training envs' reset at restart ``index`` (distinct from ``boundary_seed``'s)."""
+    return int(seed) * 1_000_003 + 104_729 * int(index) + 1
+
+
 def reset_training_envs(model, seed: int) -> None:
     env = model.get_env()
     env.seed(seed)
@@ -649,6 +701,8 @@ def run_learner(model, spec, cfg, ctx, *, extra_state=None, load_extra=None, cal
         # The same seeded episodes at every point of the curve (and for every learner).
         return list(evaluate(model, spec.env, n_episodes=cfg.eval_episodes, seed=DEFAULT_EVAL_SEED + spec.seed).returns)
 
+    if isinstance(cfg, OffPolicyConfig) and cfg.restart_every is not None:
+        callbacks = (*callbacks, RestartCallback(cfg.restart_every, model.learning_starts, spec.seed))
     state = ctx.load_checkpoint()
     show = sys.stdout.isatty() if progress is None else progress
     with progress_bar(f"{spec.algorithm} {spec.env}", cfg.total_timesteps, enabled=show) as advance:
