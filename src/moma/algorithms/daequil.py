@@ -22,15 +22,16 @@ through the forest where DAgger's mean action flies into the first tree.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
 
 from moma.algorithms.interactive import (
     Aggregate,
+    InteractiveConfig,
     RoundData,
     action_representation,
-    check_common_config,
     expert_representation,
     finish_run,
     make_learner_policy,
@@ -48,22 +49,16 @@ from moma.seeding import torch_generator
 
 
 @dataclass(frozen=True)
-class Config:
-    """DAeQuIL's hyperparameters: the paper's LunarLander values (Table 12); see ``PRESETS``."""
+class Config(InteractiveConfig):
+    """DAeQuIL's hyperparameters: the paper's LunarLander values (Table 12); see ``PRESETS``.
+    The fields it shares with DAgger are ``InteractiveConfig``'s."""
 
-    expert: str = field(default="auto", metadata={"help": "expert: auto (paper expert; forest demonstrator on the forest), paper, forest or a zip"})
-    rounds: int = field(default=10, metadata={"help": "rounds, round 0 rolling out the expert (Section 6: 10)"})
-    trajs_per_round: int = field(default=10, metadata={"help": "trajectories rolled out per round (Appendix D: 10)"})
-    beta: float = field(default=0.0, metadata={"help": "expert mixture: round i executes the expert's action w.p. beta**i (0: pure learner)"})
+    NAME: ClassVar[str] = "daequil"
+
     pi_steps: int = field(default=3_000, metadata={"help": "policy gradient steps per round (Table 12: 3e3; Table 14: 2e3 on the forest)"})
     f_steps: int = field(default=1_000, metadata={"help": "discriminator gradient steps per round (Tables 12 and 14: 1e3)"})
-    batch_size: int = field(default=32, metadata={"help": "minibatch size, per round for the policy (Tables 12 and 14: 32)"})
-    lr: float = field(default=3e-4, metadata={"help": "policy Adam learning rate (Appendix D: 3e-4)"})
     f_lr: float = field(default=3e-4, metadata={"help": "discriminator Adam learning rate (Appendix D: 3e-4)"})
-    hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "policy hidden sizes (Appendix D: two layers of 64)"})
     f_hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "discriminator hidden sizes (Appendix D: 64; 32 on the forest)"})
-    activation: str = field(default="relu", metadata={"help": "hidden activation of both networks: relu, tanh or elu"})
-    squash: str = field(default="tanh", metadata={"help": "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)"})
     gp_weight: float = field(default=5.0, metadata={"help": "f gradient penalty weight (Tables 12 and 14: 5)"})
     gp_target: float = field(default=0.0, metadata={"help": "f gradient penalty target (Tables 12 and 14: 0)"})
     bc_scale: float = field(default=1.0, metadata={"help": "scale of the BC term on round 0's expert data (Table 12: 1; Table 14: 5e-2)"})
@@ -71,13 +66,9 @@ class Config:
     moments: str = field(default="auto", metadata={"help": "moments m(s, a): auto (forest on the forest, else state-action), state-action or forest"})
     forest_crash: str = field(default="soft", metadata={"help": "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)"})
     discriminator_obs: str = field(default="full", metadata={"help": "states f reads: full (info['full_obs'] where the env has it) or learner"})
-    max_samples: int | None = field(default=None, metadata={"help": "cap on the aggregated samples (oldest dropped first; none: no cap)"})
-    warm_start: bool = field(default=True, metadata={"help": "keep training the same policy across rounds (false: re-initialise every round)"})
-    normalize_obs: bool = field(default=True, metadata={"help": "normalise the policy's observations with round 0's mean and std"})
-    eval_episodes: int = field(default=10, metadata={"help": "evaluation episodes after every round"})
 
     def __post_init__(self):
-        check_common_config(self, "daequil")
+        super().__post_init__()
         checks = [
             (self.pi_steps >= 0, "pi_steps", "at least 0"),
             (self.f_steps >= 0, "f_steps", "at least 0"),

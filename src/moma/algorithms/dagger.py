@@ -14,14 +14,15 @@ straight ahead: the failure the paper shows (Figure 4, centre). DAeQuIL's moment
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
 
 from moma.algorithms.interactive import (
     Aggregate,
+    InteractiveConfig,
     RoundData,
-    check_common_config,
     finish_run,
     make_learner_policy,
     register_algorithm_cli,
@@ -36,27 +37,17 @@ from moma.seeding import torch_generator
 
 
 @dataclass(frozen=True)
-class Config:
-    """DAgger's hyperparameters: the paper's LunarLander values (Table 13); see ``PRESETS``."""
+class Config(InteractiveConfig):
+    """DAgger's hyperparameters: the paper's LunarLander values (Table 13); see ``PRESETS``.
+    The fields it shares with DAeQuIL are ``InteractiveConfig``'s."""
 
-    expert: str = field(default="auto", metadata={"help": "expert: auto (paper expert; forest demonstrator on the forest), paper, forest or a zip"})
-    rounds: int = field(default=10, metadata={"help": "rounds, round 0 rolling out the expert (Section 6: 10)"})
-    trajs_per_round: int = field(default=10, metadata={"help": "trajectories rolled out per round (Appendix D: 10)"})
-    beta: float = field(default=0.0, metadata={"help": "expert mixture: round i executes the expert's action w.p. beta**i (0: pure learner)"})
+    NAME: ClassVar[str] = "dagger"
+
     steps: int = field(default=10_000, metadata={"help": "gradient steps per round (Table 13: 1e4; Table 15: 5e3 on the forest)"})
-    batch_size: int = field(default=32, metadata={"help": "minibatch size (Tables 13 and 15: 32)"})
-    lr: float = field(default=3e-4, metadata={"help": "Adam learning rate (Appendix D: 3e-4)"})
-    hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "policy hidden sizes (Appendix D: two layers of 64)"})
-    activation: str = field(default="relu", metadata={"help": "hidden activation: relu, tanh or elu"})
-    squash: str = field(default="tanh", metadata={"help": "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)"})
     loss: str = field(default="auto", metadata={"help": "supervised loss: auto (ce for discrete, mse for continuous), ce or mse"})
-    max_samples: int | None = field(default=None, metadata={"help": "cap on the aggregated samples (oldest dropped first; none: no cap)"})
-    warm_start: bool = field(default=True, metadata={"help": "keep training the same network across rounds (false: re-initialise every round)"})
-    normalize_obs: bool = field(default=True, metadata={"help": "normalise observations with round 0's mean and std"})
-    eval_episodes: int = field(default=10, metadata={"help": "evaluation episodes after every round"})
 
     def __post_init__(self):
-        check_common_config(self, "dagger")
+        super().__post_init__()
         if self.steps < 0:
             raise ConfigError(f"dagger: steps must be at least 0, got {self.steps}")
         if self.loss not in ("auto", "ce", "mse"):

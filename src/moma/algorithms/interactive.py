@@ -312,6 +312,31 @@ def collect_round(
 
 # -- configs, presets and the CLI ------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class InteractiveConfig:
+    """The settings DAgger and DAeQuIL share (Appendix D; Tables 12 to 15). Each learner's
+    ``Config`` adds its own fields; ``NAME`` names the learner in errors."""
+
+    NAME: typing.ClassVar[str] = "interactive"
+
+    expert: str = field(default="auto", metadata={"help": "expert: auto (paper expert; forest demonstrator on the forest), paper, forest or a zip"})
+    rounds: int = field(default=10, metadata={"help": "rounds, round 0 rolling out the expert (Section 6: 10)"})
+    trajs_per_round: int = field(default=10, metadata={"help": "trajectories rolled out per round (Appendix D: 10)"})
+    beta: float = field(default=0.0, metadata={"help": "expert mixture: round i executes the expert's action w.p. beta**i (0: pure learner)"})
+    batch_size: int = field(default=32, metadata={"help": "minibatch size (Tables 12 to 15: 32)"})
+    lr: float = field(default=3e-4, metadata={"help": "policy Adam learning rate (Appendix D: 3e-4)"})
+    hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "policy hidden sizes (Appendix D: two layers of 64)"})
+    activation: str = field(default="relu", metadata={"help": "hidden activation of every network: relu, tanh or elu"})
+    squash: str = field(default="tanh", metadata={"help": "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)"})
+    max_samples: int | None = field(default=None, metadata={"help": "cap on the aggregated samples (oldest dropped first; none: no cap)"})
+    warm_start: bool = field(default=True, metadata={"help": "keep training the same policy across rounds (false: re-initialise every round)"})
+    normalize_obs: bool = field(default=True, metadata={"help": "normalise the policy's observations with round 0's mean and std"})
+    eval_episodes: int = field(default=10, metadata={"help": "evaluation episodes after every round"})
+
+    def __post_init__(self):
+        check_common_config(self, self.NAME)
+
+
 def check_common_config(cfg: Any, name: str) -> None:
     """Errors that name the field and the expected value, raised when a Config is built."""
     def need(ok: bool, field_name: str, expected: str) -> None:
