@@ -9,6 +9,12 @@ The round of each row is a field of the buffer of its own (``ImitationReplayBuff
 Sampling is standard by default (HalfCheetah) or balanced (an expert row with probability 1/2,
 Figure 7's option for Ant).
 
+The authors' loop calls SB3's ``learn(1250)`` once per round, so each of their rounds restarts the
+linear learning rate at 7.3e-4, resets the environment and begins with SB3's 100 random-action
+steps without updates. ``restart_every=1250`` does the same inside one ``learn()`` call
+(``moma.algorithms.online.RestartCallback``); the default, None, decays the learning rate once over
+the whole run.
+
     moma train adril --env HalfCheetahBulletEnv-v0 \\
         --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
 """
