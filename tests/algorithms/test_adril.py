@@ -17,6 +17,7 @@ def test_defaults_are_table_10():
     cfg = adril.Config()
     assert (cfg.gamma, cfg.tau, cfg.train_freq, cfg.gradient_steps, cfg.learning_rate) == (0.98, 0.02, 64, 64, 7.3e-4)
     assert cfg.f_update_freq == 1250 and cfg.sampling == "standard" and cfg.lr_schedule == "linear"
+    assert cfg.restart_every == cfg.f_update_freq  # the authors' learn() call per round
     assert cfg.hidden == (256, 256) and cfg.eval_freq == 25_000 and cfg.eval_episodes == 10
 
 

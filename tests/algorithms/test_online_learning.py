@@ -38,7 +38,7 @@ def curve(tmp_path):
     return [e["mean"] for e in read_jsonl(tmp_path / "evals.jsonl")]
 
 
-@pytest.mark.parametrize("algo,extra", [("adril", {"f_update_freq": 1000}), ("sqil", {})])
+@pytest.mark.parametrize("algo,extra", [("adril", {"f_update_freq": 1000, "restart_every": None}), ("sqil", {})])
 def test_soft_q_learners_imitate_cartpole(algo, extra, demos, tmp_path):
     import importlib
 

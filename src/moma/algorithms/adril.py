@@ -11,9 +11,11 @@ Figure 7's option for Ant).
 
 The authors' loop calls SB3's ``learn(1250)`` once per round, so each of their rounds restarts the
 linear learning rate at 7.3e-4, resets the environment and begins with SB3's 100 random-action
-steps without updates. ``restart_every=1250`` does the same inside one ``learn()`` call
-(``moma.algorithms.online.RestartCallback``); the default, None, decays the learning rate once over
-the whole run.
+steps without updates. ``restart_every=1250``, the default, does the same inside one ``learn()`` call
+(``moma.algorithms.online.RestartCallback``); ``restart_every=None`` decays the learning rate once
+over the whole run instead. On the paper's HalfCheetah demonstrations (5, seed 0) the restarting
+loop held the expert's level at 150k, 175k and 200k steps (2150.8, 2148.3, 2166.6); the continuous
+one lost 2 to 8 of 10 evaluation episodes to a flipped gait from 150k on (README).
 
     moma train adril --env HalfCheetahBulletEnv-v0 \\
         --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
@@ -45,6 +47,9 @@ class Config(OffPolicyConfig):
 
     sampling: str = "standard"  # C.3: standard sampling (HalfCheetah); "balanced" for Ant (Figure 7)
     f_update_freq: int = 1250  # Table 10: environment steps per round (reward recomputation)
+    # The authors' Bullet loop: SB3's learn(1250) once per round (module docstring; their other
+    # envs restart every 25,000); keep it equal to f_update_freq. None: one decay over the run.
+    restart_every: int | None = 1250
     weighting: str = "count"  # "count": equation (5); "rounds": the authors' code (expert 1, past -1/k)
     reward_scale: float | None = None  # factor on the rewards; None: |D_E| (expert rows get 1)
     kernel: str = "indicator"  # "indicator" (equation 5 as run in the paper) or "gaussian" (B.2)

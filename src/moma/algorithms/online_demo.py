@@ -35,7 +35,8 @@ def section(ctx) -> str:
     overrides = QUICK if ctx.quick else FULL
     store = Store(ctx.out / "online-runs")
     curves, times, notes = {}, {}, {}
-    for algo, extra in (("adril", {"f_update_freq": 1_000}), ("sqil", {})):
+    # AdRIL in rounds of 1000 steps with one learning-rate decay, the loop this quick task was tuned with
+    for algo, extra in (("adril", {"f_update_freq": 1_000, "restart_every": None}), ("sqil", {})):
         spec = RunSpec(algo, ctx.env_id, seed=ctx.seed, data=str(ctx.demos_path), n_trajectories=5, overrides={**overrides, **extra})
         t0 = time.time()
         outcome = execute_job(make_job(spec, store, num_threads=1, capture=True))
