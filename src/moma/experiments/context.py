@@ -83,8 +83,29 @@ class RunContext:
         raise TypeError("config() takes a dataclass instance or a dict of defaults")
 
     def write_config(self, config: Mapping[str, Any]) -> None:
-        """Record the trainer's resolved config (called by ``config``; call it yourself otherwise)."""
-        atomic_write_json(self.run_dir / S.CONFIG, {"spec": self.spec.to_dict(), "config": dict(config)})
+        """Record the trainer's resolved config (called by ``config``; call it yourself otherwise).
+
+        On a resume it is checked against the config the run started with: a field whose value
+        differs (a default changed since, as the run id names only the overrides) is a
+        ``ConfigError``, since the resumed run would mix two configs; a field that is new since
+        the run started takes its default, with a warning in the run's log.
+        """
+        path = self.run_dir / S.CONFIG
+        if self.resumed and path.exists():
+            started = json.loads(path.read_text()).get("config", {})
+            now = json.loads(json.dumps(dict(config), default=str))
+            changed = {k: (started[k], now[k]) for k in started.keys() & now.keys() if started[k] != now[k]}
+            if changed:
+                detail = "; ".join(f"{k}: {old!r} then, {new!r} now" for k, (old, new) in sorted(changed.items()))
+                raise ConfigError(
+                    f"{path}: run {self.spec.run_id} was started with another config ({detail}); a default has "
+                    "changed since, and resuming would mix the two. Give another store (--out) or remove the run's folder."
+                )
+            added = sorted(now.keys() - started.keys())
+            if added:
+                self.log.warning("config fields new since this run started, taking their defaults: %s",
+                                 ", ".join(f"{k}={now[k]!r}" for k in added))
+        atomic_write_json(path, {"spec": self.spec.to_dict(), "config": dict(config)})
 
     # -- checkpoints -----------------------------------------------------------------------
 
