@@ -14,6 +14,9 @@ vector env with a reward wrapper. SB3's ``train()`` is never copied or overridde
   seeded generator (checkpointed with it).
 - ``OnlineCallback``: evaluation every ``eval_freq`` environment steps (10 episodes, as the paper),
   a checkpoint of the whole state at each evaluation, progress, and a per-round metrics row.
+- ``RestartCallback`` (with ``restart_every``): what the authors' loop of repeated ``learn()`` calls
+  does at each call (envs reset, SB3's random warm-up, the learning-rate schedule restarted), in
+  one ``learn()``; AdRIL's default, once per round.
 - ``run_learner``: resume from the run's checkpoint (or start fresh), learn, evaluate at the end,
   save the final policy as a ``MomaPolicy``.
 
@@ -441,6 +444,7 @@ def make_offpolicy_learner(env_id: str, cfg: OffPolicyConfig, seed: int, buffer_
     env = make_sb3_vec_env(env_id, n_envs)
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device="cpu", verbose=0)
+
     def schedule(initial: float):
         return LinearSchedule(initial, cfg.restart_every, cfg.total_timesteps) if cfg.lr_schedule == "linear" else initial
 
