@@ -48,6 +48,12 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
 
 
+def as_json(obj: Any) -> Any:
+    """``obj`` as ``atomic_write_json`` stores it and ``json.load`` reads it back (tuples become
+    lists, numpy scalars Python numbers), for comparing a value with what a file holds."""
+    return json.loads(json.dumps(obj, default=_json_default))
+
+
 def atomic_save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
     """``np.savez_compressed`` to ``path`` atomically (the name is kept exactly, no '.npz' added)."""
     buffer = io.BytesIO()

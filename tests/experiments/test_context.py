@@ -62,3 +62,12 @@ def test_a_fresh_start_overwrites_an_old_config(tmp_path):
     ctx.config(Cfg())
     assert json.loads((tmp_path / "config.json").read_text())["config"]["lr"] == 1e-3
     ctx.logger.close()
+
+
+def test_values_compare_as_the_file_stores_them(tmp_path):
+    import numpy as np
+
+    started_with(tmp_path, lr=1e-3, hidden=[8, 8], restart_every=1250)
+    ctx = context(tmp_path, resumed=True)
+    assert ctx.config(Cfg(restart_every=np.int64(1250))).restart_every == 1250  # a numpy scalar is stored as 1250
+    ctx.logger.close()

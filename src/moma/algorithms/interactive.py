@@ -334,26 +334,22 @@ class InteractiveConfig:
     eval_episodes: int = field(default=10, metadata={"help": "evaluation episodes after every round"})
 
     def __post_init__(self):
-        check_common_config(self, self.NAME)
+        """Errors that name the learner, the field and the expected value."""
+        def need(ok: bool, field_name: str, expected: str) -> None:
+            if not ok:
+                raise ConfigError(f"{self.NAME}: {field_name} must be {expected}, got {getattr(self, field_name)!r}")
 
-
-def check_common_config(cfg: Any, name: str) -> None:
-    """Errors that name the field and the expected value, raised when a Config is built."""
-    def need(ok: bool, field_name: str, expected: str) -> None:
-        if not ok:
-            raise ConfigError(f"{name}: {field_name} must be {expected}, got {getattr(cfg, field_name)!r}")
-
-    need(cfg.rounds >= 1, "rounds", "at least 1")
-    need(cfg.trajs_per_round >= 1, "trajs_per_round", "at least 1")
-    need(0.0 <= cfg.beta <= 1.0, "beta", "in [0, 1]")
-    need(cfg.batch_size >= 1, "batch_size", "at least 1")
-    need(cfg.lr > 0, "lr", "positive")
-    need(cfg.eval_episodes >= 1, "eval_episodes", "at least 1")
-    need(cfg.max_samples is None or cfg.max_samples >= 1, "max_samples", "at least 1 or None")
-    need(len(cfg.hidden) >= 1 and all(int(h) >= 1 for h in cfg.hidden), "hidden", "a list of positive sizes")
-    need(cfg.activation in ("relu", "tanh", "elu"), "activation", "relu, tanh or elu")
-    need(cfg.squash in ("tanh", "none"), "squash", "tanh or none")
-    need(isinstance(cfg.expert, str) and bool(cfg.expert), "expert", "auto, paper, forest or a path")
+        need(self.rounds >= 1, "rounds", "at least 1")
+        need(self.trajs_per_round >= 1, "trajs_per_round", "at least 1")
+        need(0.0 <= self.beta <= 1.0, "beta", "in [0, 1]")
+        need(self.batch_size >= 1, "batch_size", "at least 1")
+        need(self.lr > 0, "lr", "positive")
+        need(self.eval_episodes >= 1, "eval_episodes", "at least 1")
+        need(self.max_samples is None or self.max_samples >= 1, "max_samples", "at least 1 or None")
+        need(len(self.hidden) >= 1 and all(int(h) >= 1 for h in self.hidden), "hidden", "a list of positive sizes")
+        need(self.activation in ("relu", "tanh", "elu"), "activation", "relu, tanh or elu")
+        need(self.squash in ("tanh", "none"), "squash", "tanh or none")
+        need(isinstance(self.expert, str) and bool(self.expert), "expert", "auto, paper, forest or a path")
 
 
 def resolve_config(config_cls: type, env_id: str, presets: dict[str, dict], overrides: dict | None = None):

@@ -17,7 +17,7 @@ import numpy as np
 from moma.errors import ConfigError
 from moma.experiments import store as S
 from moma.experiments.spec import RunSpec
-from moma.io import atomic_write_bytes, atomic_write_json
+from moma.io import as_json, atomic_write_bytes, atomic_write_json
 from moma.logging import MetricsLogger
 
 C = TypeVar("C")
@@ -93,7 +93,7 @@ class RunContext:
         path = self.run_dir / S.CONFIG
         if self.resumed and path.exists():
             started = json.loads(path.read_text()).get("config", {})
-            now = json.loads(json.dumps(dict(config), default=str))
+            now = as_json(dict(config))
             changed = {k: (started[k], now[k]) for k in started.keys() & now.keys() if started[k] != now[k]}
             if changed:
                 detail = "; ".join(f"{k}: {old!r} then, {new!r} now" for k, (old, new) in sorted(changed.items()))
