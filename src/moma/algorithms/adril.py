@@ -14,8 +14,9 @@ linear learning rate at 7.3e-4, resets the environment and begins with SB3's 100
 steps without updates. ``restart_every=1250``, the default, does the same inside one ``learn()`` call
 (``moma.algorithms.online.RestartCallback``); ``restart_every=None`` decays the learning rate once
 over the whole run instead. On the paper's HalfCheetah demonstrations (5, seed 0) the restarting
-loop held the expert's level at 150k, 175k and 200k steps (2150.8, 2148.3, 2166.6); the continuous
-one lost 2 to 8 of 10 evaluation episodes to a flipped gait from 150k on (README).
+loop held the expert's level at every evaluation from 150k to 275k steps (2148-2181); the
+continuous one lost 2 to 9 of 10 evaluation episodes to a flipped gait at every evaluation from
+150k to 400k (README, with the commands).
 
     moma train adril --env HalfCheetahBulletEnv-v0 \\
         --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
