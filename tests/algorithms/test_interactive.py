@@ -12,6 +12,7 @@ from moma.algorithms.interactive import (
     RoundData,
     as_interactive_expert,
     collect_round,
+    label_first_round,
 )
 from moma.envs.forest import ForestDemonstrator
 from moma.errors import ConfigError
@@ -68,6 +69,26 @@ def test_collect_round_records_states_learner_actions_and_labels():
     assert mixed.returns.mean() > data.returns.mean()  # the expert's share keeps the pole up longer
     with pytest.raises(ConfigError, match="needs a learner"):
         collect_round(None, expert, "CartPole-v1", 1, round_index=1, seed=0, beta=0.5)
+
+
+def test_heading_labels_are_the_authors_demonstration_labels():
+    expert = as_interactive_expert(ForestDemonstrator(seed=0), FOREST)
+    data = collect_round(None, expert, FOREST, 2, round_index=0, seed=0, beta=1.0, rng=np.random.default_rng(0))
+    executed = data.expert_actions.copy()
+    # the start (50, 0, pi/2) has a tree dead ahead on the default layout: the demonstrator swerves there
+    assert abs(executed[0, 0] - np.pi / 2) > np.pi / 4
+    relabelled = label_first_round(data, "headings", FOREST)
+    np.testing.assert_allclose(relabelled.expert_actions[:, 0], data.obs[:, 2])
+    assert relabelled.expert_actions[0, 0] == pytest.approx(np.pi / 2)  # "keep the heading", in front of the tree
+    kept = collect_round(None, expert, FOREST, 1, round_index=0, seed=0, beta=1.0, rng=np.random.default_rng(0))
+    labels = kept.expert_actions.copy()
+    # within an episode, every state's heading is the action executed one step before it
+    np.testing.assert_allclose(kept.obs[1:, 2], labels[:-1, 0], atol=1e-6)
+    np.testing.assert_array_equal(label_first_round(kept, "actions", FOREST).expert_actions, labels)
+    with pytest.raises(ConfigError, match="forest's"):
+        label_first_round(kept, "headings", "CartPole-v1")
+    with pytest.raises(ConfigError, match="demo_labels must be"):
+        dagger.Config(demo_labels="previous")
 
 
 def test_aggregate_keeps_every_round_and_caps_the_oldest_first():

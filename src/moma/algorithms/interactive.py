@@ -312,6 +312,28 @@ def collect_round(
 
 # -- configs, presets and the CLI ------------------------------------------------------------------
 
+#: How round 0's expert states are labelled (``InteractiveConfig.demo_labels``).
+DEMO_LABELS = ("actions", "headings")
+
+
+def label_first_round(data: "RoundData", how: str, env_id: str) -> "RoundData":
+    """Round 0's labels by ``how``: the expert's actions (kept), or on the forest each state's own
+    heading (``obs[:, 2]``), which is how the authors' notebook labels its demonstrations
+    (``U = trajs[:, -1]``: the heading a state was reached with, not the one the demonstrator takes
+    from it). Those labels say "keep your heading" at every state, in front of a tree too: the
+    swerves are attached to the state after them. It is the protocol behind the paper's Figure 9,
+    kept as an option to reproduce it; moma's default labels a state with what the expert did there."""
+    if how == "actions":
+        return data
+    if how != "headings":
+        raise ConfigError(f"demo_labels must be one of {DEMO_LABELS}, got {how!r}")
+    if env_id != "moma/Forest-v0":
+        raise ConfigError(f"demo_labels 'headings' is the forest's (moma/Forest-v0), not {env_id}'s: use 'actions'")
+    headings = np.asarray(data.obs, dtype=np.float32)[:, 2:3]
+    data.expert_actions = headings.reshape(np.shape(data.expert_actions)).astype(np.asarray(data.expert_actions).dtype)
+    return data
+
+
 @dataclass(frozen=True)
 class InteractiveConfig:
     """The settings DAgger and DAeQuIL share (Appendix D; Tables 12 to 15). Each learner's
@@ -332,6 +354,7 @@ class InteractiveConfig:
     warm_start: bool = field(default=True, metadata={"help": "keep training the same policy across rounds (false: re-initialise every round)"})
     normalize_obs: bool = field(default=True, metadata={"help": "normalise the policy's observations with round 0's mean and std"})
     eval_episodes: int = field(default=10, metadata={"help": "evaluation episodes after every round"})
+    demo_labels: str = field(default="actions", metadata={"help": "labels of round 0's expert states: actions (what the expert did there) or headings (forest only: each state's own heading, the action that led into it, as the authors' notebook labels its demonstrations)"})
 
     def __post_init__(self):
         """Errors that name the learner, the field and the expected value."""
@@ -350,6 +373,7 @@ class InteractiveConfig:
         need(self.activation in ("relu", "tanh", "elu"), "activation", "relu, tanh or elu")
         need(self.squash in ("tanh", "none"), "squash", "tanh or none")
         need(isinstance(self.expert, str) and bool(self.expert), "expert", "auto, paper, forest or a path")
+        need(self.demo_labels in DEMO_LABELS, "demo_labels", " or ".join(DEMO_LABELS))
 
 
 def resolve_config(config_cls: type, env_id: str, presets: dict[str, dict], overrides: dict | None = None):
@@ -501,6 +525,8 @@ def run_rounds(
             beta = 1.0 if r == 0 else (cfg.beta**r if cfg.beta > 0 else 0.0)
             data = collect_round(None if trainer is None else trainer.policy, expert, env_id, cfg.trajs_per_round,
                                  r, seed=ROLLOUT_SEED_STRIDE * (seed + 1) + 10_000 * r, beta=beta, rng=rng)
+            if r == 0:
+                data = label_first_round(data, getattr(cfg, "demo_labels", "actions"), env_id)
             if trainer is None:
                 trainer = make_trainer(data)
                 data.learner_actions = np.asarray(trainer.policy.act(data.obs)).reshape(data.expert_actions.shape)
