@@ -140,7 +140,8 @@ def clone(nb: Notebook, states: np.ndarray, labels: np.ndarray, net: nn.Module, 
 def penalty(f: nn.Module, points: torch.Tensor) -> torch.Tensor:
     points = points.detach().requires_grad_(True)
     (grad,) = torch.autograd.grad(f(points).sum(), points, create_graph=True)
-    return (grad**2).sum(1).mean()
+    norm = torch.sqrt((grad**2).sum(1) + 1e-12)  # the notebook's form: (||g|| - 0)^2 with a guarded norm
+    return (norm**2).mean()
 
 
 def best_response(nb: Notebook, states: np.ndarray, learner: np.ndarray, expert: np.ndarray) -> nn.Module:
