@@ -119,5 +119,8 @@ def test_presets_and_config_errors():
     assert (lander.pi_steps, lander.f_steps, lander.gp_weight, lander.bc_scale) == (3_000, 1_000, 5.0, 1.0)  # Table 12
     with pytest.raises(ConfigError, match="forest_crash must be"):
         daequil.Config(forest_crash="maybe")
+    with pytest.raises(ConfigError, match="forest_units must be"):
+        daequil.Config(forest_units="feet")
+    assert daequil.make_moments(daequil.Config(forest_units="metres"), FOREST, 4, 1).units == "metres"
     with pytest.raises(ConfigError, match="moments must be"):
         daequil.Config(moments="reward")

@@ -33,6 +33,11 @@ def test_forest_moments_layout_and_heading_change():
     assert m.dim == 6 and out.shape == (1, 6)
     assert out[0, 1:5].tolist() == pytest.approx([0.5, 0.2, 0.5, 0.0])
     assert out[0, 5].item() == pytest.approx(math.pi / 4)
+    metres = ForestMoments(crash="hard", units="metres")(obs, torch.tensor([[math.pi / 4]]))
+    assert metres[0, 1:5].tolist() == pytest.approx([50.0, 20.0, math.pi / 2, 0.0])  # the notebook's units
+    assert metres[0, [0, 5]].tolist() == pytest.approx(out[0, [0, 5]].tolist())  # crash and |a - theta| unchanged
+    with pytest.raises(ConfigError, match="units must be one of"):
+        ForestMoments(units="feet")
 
 
 def test_soft_crash_agrees_with_forest_blocked_and_has_a_gradient():

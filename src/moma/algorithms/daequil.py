@@ -41,7 +41,7 @@ from moma.algorithms.interactive import (
     run_rounds,
     seed_all,
 )
-from moma.algorithms.moments import CRASH_MODES, ForestMoments, MomentMap, StateActionMoments
+from moma.algorithms.moments import CRASH_MODES, FOREST_UNITS, ForestMoments, MomentMap, StateActionMoments
 from moma.errors import ConfigError
 from moma.game.onq import bc_cross_entropy, bc_mse, discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
 from moma.nets import mlp
@@ -65,6 +65,7 @@ class Config(InteractiveConfig):
     bc_loss: str = field(default="auto", metadata={"help": "BC loss: auto (ce for discrete, mse for continuous), ce or mse"})
     moments: str = field(default="auto", metadata={"help": "moments m(s, a): auto (forest on the forest, else state-action), state-action or forest"})
     forest_crash: str = field(default="soft", metadata={"help": "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)"})
+    forest_units: str = field(default="unit", metadata={"help": "units of the forest moments' state part: unit (x / 100, y / 100, theta / pi) or metres (metres and radians, as the authors' notebook)"})
     discriminator_obs: str = field(default="full", metadata={"help": "states f reads: full (info['full_obs'] where the env has it) or learner"})
 
     def __post_init__(self):
@@ -79,6 +80,7 @@ class Config(InteractiveConfig):
             (self.bc_loss in ("auto", "ce", "mse"), "bc_loss", "auto, ce or mse"),
             (self.moments in ("auto", "state-action", "forest"), "moments", "auto, state-action or forest"),
             (self.forest_crash in CRASH_MODES, "forest_crash", " or ".join(CRASH_MODES)),
+            (self.forest_units in FOREST_UNITS, "forest_units", " or ".join(FOREST_UNITS)),
             (self.discriminator_obs in ("full", "learner"), "discriminator_obs", "full or learner"),
         ]
         for ok, name, expected in checks:
@@ -100,7 +102,7 @@ def make_moments(cfg: Config, env_id: str, obs_dim: int, act_dim: int) -> Moment
     if kind == "forest":
         if cfg.forest_crash not in CRASH_MODES:
             raise ConfigError(f"daequil: forest_crash must be one of {CRASH_MODES}, got {cfg.forest_crash!r}")
-        return ForestMoments(crash=cfg.forest_crash)
+        return ForestMoments(crash=cfg.forest_crash, units=cfg.forest_units)
     if kind == "state-action":
         return StateActionMoments(obs_dim, act_dim)
     raise ConfigError(f"daequil: moments must be auto, state-action or forest, got {cfg.moments!r}")

@@ -51,6 +51,10 @@ class StateActionMoments:
 CRASH_MODES = ("soft", "hard", "bit")
 
 
+#: The units of ForestMoments' state part (see its docstring).
+FOREST_UNITS = ("unit", "metres")
+
+
 class ForestMoments:
     """Appendix D's moments for the forest: (crash, x / 100, y / 100, theta / pi, bit, |a - theta|).
 
@@ -75,17 +79,27 @@ class ForestMoments:
     - ``"bit"``: the perception bit of the observation (blocked along the *current* heading): the
       paper's "perception system's imminent crash indicator", a function of s alone, so it only
       tells f *when* the expert makes large heading changes.
+
+    ``units``: ``"unit"`` (default) scales the state part to about [0, 1] (x / 100, y / 100,
+    theta / pi); ``"metres"`` keeps it in metres and radians, as the authors' notebook does. The
+    units matter because f's gradient penalty charges its slope per unit of each moment: in
+    metres f can tell places a few metres apart at a small slope, so its best response can point
+    at *where* the learner's heading changes differ from the expert's. Measured on layout 5 (see
+    the README): with the notebook's demonstration labels metres work far better; with moma's
+    labels the unit scale does.
     """
 
-    def __init__(self, forest=None, crash: str = "soft", temperature: float = 0.25):
+    def __init__(self, forest=None, crash: str = "soft", temperature: float = 0.25, units: str = "unit"):
         from moma.envs.forest import Forest
 
         if crash not in CRASH_MODES:
             raise ConfigError(f"forest moments: crash must be one of {CRASH_MODES}, got {crash!r}")
         if temperature <= 0:
             raise ConfigError(f"forest moments: temperature must be positive, got {temperature}")
+        if units not in FOREST_UNITS:
+            raise ConfigError(f"forest moments: units must be one of {FOREST_UNITS}, got {units!r}")
         self.forest = forest if forest is not None else Forest.from_seed()
-        self.crash, self.temperature = crash, float(temperature)
+        self.crash, self.temperature, self.units = crash, float(temperature), units
         self.dim = 6
         self._centres = torch.as_tensor(self.forest.centres, dtype=torch.float32)
         self._radii = torch.as_tensor(self.forest.radii, dtype=torch.float32)
@@ -115,14 +129,16 @@ class ForestMoments:
         theta = obs[:, 2]
         crash = self.crash_indicator(obs, heading)
         change = (heading - theta).abs()
-        return torch.stack([crash, obs[:, 0] / 100.0, obs[:, 1] / 100.0, theta / math.pi, obs[:, 3], change], dim=-1)
+        metres, radians = (100.0, math.pi) if self.units == "unit" else (1.0, 1.0)
+        return torch.stack([crash, obs[:, 0] / metres, obs[:, 1] / metres, theta / radians, obs[:, 3], change], dim=-1)
 
     def __repr__(self) -> str:
-        return f"ForestMoments(crash={self.crash!r}, temperature={self.temperature})"
+        return f"ForestMoments(crash={self.crash!r}, temperature={self.temperature}, units={self.units!r})"
 
 
-def default_moments(env_id: str, obs_dim: int, act_dim: int, forest_crash: str = "soft") -> MomentMap:
+def default_moments(env_id: str, obs_dim: int, act_dim: int, forest_crash: str = "soft",
+                    forest_units: str = "unit") -> MomentMap:
     """The moments moma uses for ``env_id``: the forest's for moma/Forest-v0, (s, a) otherwise."""
     if env_id == "moma/Forest-v0":
-        return ForestMoments(crash=forest_crash)
+        return ForestMoments(crash=forest_crash, units=forest_units)
     return StateActionMoments(obs_dim, act_dim)
