@@ -9,8 +9,8 @@ On the forest, regressing the demonstrator's two-sided swerves with MSE gives th
 straight ahead: the failure the paper shows (Figure 4, centre). DAeQuIL's moments fix it. How badly
 DAgger fails depends on round 0's labels: with the demonstrator's actions (the default) it
 scores 7.5 on layout 5; with the authors' notebook's labels (``demo_labels="headings"``: each
-state's own heading, so "keep going" in front of every tree) 2.9, the paper's 5.5 regime
-(``benchmarks/forest_protocols.py``).
+state's own heading, so "keep going" in front of every tree) 4.5 over 10 trials, the paper's
+5.5 regime (README; ``benchmarks/forest_protocols.py`` re-implements the notebook: 2.9).
 
     moma train dagger --env moma/LunarLanderTruncated-v3 --rounds 10 --trajs-per-round 10 --seed 0
 """
