@@ -48,14 +48,21 @@ from torch import nn
 from moma.envs.forest import DEFAULT_LAYOUT_SEED, HEADING_GRID, SWERVE, Forest
 
 START = np.array([50.0, 0.0, math.pi / 2])
+LABELS = ("headings", "actions")  # round 0's labels: each state's own heading (the notebook's), or the action taken there
+BC_TERMS = ("broadcast", "per-sample")  # DAeQuIL's BC term: (32, 1) against (32,) as the notebook, or per sample
+PROTOCOLS = {"authors": ("headings", "broadcast"), "corrected": ("actions", "per-sample")}
 
 
 class Notebook:
     """The notebook's forest, demonstrator, features and moments on one layout."""
 
-    def __init__(self, layout_seed: int, protocol: str):
+    def __init__(self, layout_seed: int, protocol: str = "authors", labels: str | None = None, bc: str | None = None):
+        if protocol not in PROTOCOLS:
+            raise ValueError(f"protocol: expected one of {sorted(PROTOCOLS)}, got {protocol!r}")
         self.forest = Forest.from_seed(layout_seed)
-        self.protocol = protocol
+        self.labels, self.bc = labels or PROTOCOLS[protocol][0], bc or PROTOCOLS[protocol][1]
+        if self.labels not in LABELS or self.bc not in BC_TERMS:
+            raise ValueError(f"labels: expected one of {LABELS}, bc: one of {BC_TERMS}; got {self.labels!r}, {self.bc!r}")
 
     def bit(self, pos: np.ndarray) -> np.ndarray:
         """(n, 3) positions (x, y, theta) -> (n, 1): blocked along the heading."""
@@ -90,7 +97,7 @@ class Notebook:
                 traj = np.array(traj)
                 states.append(traj)
                 # the final state (y >= 100) is kept, as the notebook does; its action: keep the heading
-                labels.append(traj[:, 2] if self.protocol == "authors" else np.array(acts + [traj[-1, 2]]))
+                labels.append(traj[:, 2] if self.labels == "headings" else np.array(acts + [traj[-1, 2]]))
         return np.concatenate(states), np.concatenate(labels).reshape(-1, 1)
 
     def features(self, pos: np.ndarray) -> np.ndarray:
@@ -167,7 +174,7 @@ def ftrl_step(nb: Notebook, states, labels, rounds, fs, net, opt, n_bc: int) -> 
     for _ in range(2_000):
         b = torch.randint(n_bc, (32,))
         pred = net(feats[b]).clamp(0, math.pi)  # (32, 1)
-        bc = ((pred - targets[b]) ** 2).mean() if nb.protocol == "authors" else ((pred[:, 0] - targets[b]) ** 2).mean()
+        bc = ((pred - targets[b]) ** 2).mean() if nb.bc == "broadcast" else ((pred[:, 0] - targets[b]) ** 2).mean()
         i = n_bc + torch.randint(n - n_bc, (32,))
         m = nb.moments(pos[i], net(feats[i]).clamp(0, math.pi))
         which = rounds[i.numpy()]
@@ -216,21 +223,25 @@ def seed_range(text: str) -> list[int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("algorithm", choices=["dagger", "daequil"])
-    parser.add_argument("--protocol", choices=["authors", "corrected"], default="authors")
+    parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="authors",
+                        help="authors: the notebook's labels and BC term; corrected: neither (default: authors)")
+    parser.add_argument("--labels", choices=LABELS, help="override the protocol's round-0 labels")
+    parser.add_argument("--bc", choices=BC_TERMS, help="override the protocol's DAeQuIL BC term")
     parser.add_argument("--seeds", type=seed_range, default=seed_range("0-9"), help="trial seeds, e.g. 0-9 (default)")
     parser.add_argument("--layout", type=int, default=DEFAULT_LAYOUT_SEED, help="forest layout seed (default: moma's)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    nb = Notebook(args.layout, args.protocol)
+    nb = Notebook(args.layout, args.protocol, args.labels, args.bc)
+    name = f"{args.protocol}" if (nb.labels, nb.bc) == PROTOCOLS[args.protocol] else f"labels={nb.labels} bc={nb.bc}"
     per_trial, t0 = [], time.time()
     for seed in args.seeds:
         scores = trial(args.algorithm, nb, seed)
         per_trial.append(scores)
-        print(f"{args.algorithm} {args.protocol} seed {seed}: {[round(s, 1) for s in scores]}, "
+        print(f"{args.algorithm} {name} seed {seed}: {[round(s, 1) for s in scores]}, "
               f"rounds 1-9 {np.mean(scores[1:]):.1f} ({time.time() - t0:.0f} s)", flush=True)
     means = np.array(per_trial)[:, 1:].mean(axis=1)
     se = means.std(ddof=1) / math.sqrt(len(means)) if len(means) > 1 else float("nan")
-    print(json.dumps({"algorithm": args.algorithm, "protocol": args.protocol, "layout": args.layout,
+    print(json.dumps({"algorithm": args.algorithm, "labels": nb.labels, "bc": nb.bc, "layout": args.layout,
                       "seeds": args.seeds, "mean_rounds_1_9": float(means.mean()), "se": float(se),
                       "per_round": np.array(per_trial).mean(axis=0).round(2).tolist()}))
 

@@ -35,3 +35,19 @@ def test_the_protocols_differ_only_in_the_demonstration_labels():
 def test_seed_ranges():
     fp = _module()
     assert fp.seed_range("0-3") == [0, 1, 2, 3] and fp.seed_range("7") == [7]
+
+
+def test_labels_and_bc_term_can_be_set_apart_from_the_protocol():
+    fp = _module()
+    shifted = fp.Notebook(5, "corrected", labels="headings")
+    assert (shifted.labels, shifted.bc) == ("headings", "per-sample")
+    assert (fp.Notebook(5, "authors").labels, fp.Notebook(5, "authors").bc) == ("headings", "broadcast")
+    states, labels = shifted.demonstrations(1, np.random.default_rng(0))
+    np.testing.assert_array_equal(labels[:, 0], states[:, 2])
+    for bad in ({"protocol": "paper"}, {"labels": "next"}, {"bc": "mean"}):
+        try:
+            fp.Notebook(5, **{"protocol": "authors", **bad})
+        except ValueError as err:
+            assert "expected" in str(err)
+        else:
+            raise AssertionError(f"{bad} was accepted")
