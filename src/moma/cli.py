@@ -3,14 +3,18 @@
 Each part of moma adds its own subcommands through a ``register(subparsers)`` function in its own
 ``cli`` module (listed in ``_REGISTRARS``), so that this file stays a thin dispatcher. A subcommand
 sets ``func(args) -> int | None`` on its parser. Errors print as one line; ``--debug`` shows the
-traceback.
+traceback. SIGTERM (``kill``, a scheduler's preemption) stops a command as Ctrl-C does, so a run
+records itself as interrupted, keeps its last checkpoint and resumes when the command is rerun.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
+import threading
 import traceback
 
 # Modules whose register(subparsers) adds subcommands, in the order --help lists them.
@@ -50,6 +54,27 @@ def _version() -> str:
     return f"moma {__version__}"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is, so it unwinds as an interrupt does."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated(f"signal {signum}")
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While the command runs, SIGTERM raises ``Terminated`` (the main thread only can install it)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -57,7 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        code = args.func(args)
+        with _sigterm_as_interrupt():
+            code = args.func(args)
+    except Terminated:
+        print("moma: terminated (SIGTERM); rerun the command to resume", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("moma: interrupted", file=sys.stderr)
         return 130

@@ -88,3 +88,48 @@ def test_kill_mid_sweep_then_resume(tmp_path):
     ours = {s.seed: results(store.root)[s.run_id] for s in specs}
     ref = {s.seed: results(tmp_path / "ref")[s.run_id] for s in fast}
     assert ours == ref
+
+
+_TERM = textwrap.dedent(
+    """
+    import argparse, json, sys
+    from moma import cli
+    from moma.experiments import RunSpec, run_sweep
+    spec = RunSpec.from_dict(json.loads(sys.argv[2]))
+
+    def sweep(args):
+        return 0 if run_sweep([spec], sys.argv[1], executor="inprocess", progress=False).ok else 1
+
+    def build_parser():
+        parser = argparse.ArgumentParser()
+        parser.add_argument("--debug", action="store_true")
+        parser.set_defaults(func=sweep)
+        return parser
+
+    cli.build_parser = build_parser
+    sys.exit(cli.main([]))
+    """
+)
+
+
+def test_sigterm_stops_a_command_as_an_interrupt_and_the_rerun_resumes(tmp_path):
+    spec = toy_spec(seed=3, steps=200, eval_every=20, checkpoint_every=20, sleep_per_step=0.02)
+    store = Store(tmp_path / "store")
+    args = [sys.executable, "-c", _TERM, str(store.root), json.dumps(spec.to_dict())]
+    proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not (store.run_dir(spec.run_id) / "checkpoint.pt").exists():
+        assert time.time() < deadline and proc.poll() is None, "the run did not reach its first checkpoint"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err
+    st = json.loads((store.run_dir(spec.run_id) / "status.json").read_text())
+    assert st["state"] == "pending" and st["note"] == "interrupted"  # not left "running"
+    assert "interrupted" in (store.run_dir(spec.run_id) / "log.txt").read_text()
+    # The rerun resumes from the checkpoint and ends with the numbers of an uninterrupted run.
+    rerun = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0, rerun.stderr
+    assert json.loads((store.run_dir(spec.run_id) / "status.json").read_text())["starts"] == 2
+    run_sweep([spec], tmp_path / "ref", executor="inprocess", progress=False, print_plan=False)
+    assert results(store.root) == results(tmp_path / "ref")
