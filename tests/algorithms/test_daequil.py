@@ -52,6 +52,25 @@ def test_policy_loss_on_hand_made_discriminators():
     assert loss.item() == pytest.approx(-3 * math.pi / 4 + 0.05 * 0.25, rel=1e-5)
 
 
+def test_pairwise_bc_pulls_to_the_batch_mean_label():
+    # Two states labelled pi / 4 and pi (units -0.5 and 1); the policy proposes different headings at them.
+    r0 = _round([[50.0, 20.0, math.pi / 2, 0.0], [40.0, 30.0, math.pi / 2, 1.0]], [[math.pi / 4], [math.pi]], 0)
+    pairwise = daequil.DAeQuIL(daequil.config_for(FOREST, bc_loss="mse-pairwise"), FOREST, r0)
+    per_sample = daequil.DAeQuIL(daequil.config_for(FOREST), FOREST, r0)
+    per_sample.policy.load_state_dict(pairwise.policy.state_dict())
+    obs, actions = torch.tensor(r0.obs), torch.tensor(r0.expert_actions)
+    with torch.no_grad():
+        p = pairwise.policy.unit_action(pairwise.policy(pairwise.policy.prepare(obs)))[:, 0].tolist()
+    assert abs(p[0] - p[1]) > 1e-3  # the two predictions differ, so the two losses do
+    labels = [-0.5, 1.0]
+    by_hand_pairs = sum((pi - t) ** 2 for pi in p for t in labels) / 4
+    by_hand_samples = ((p[0] - labels[0]) ** 2 + (p[1] - labels[1]) ** 2) / 2
+    assert pairwise.bc_loss(obs, actions).item() == pytest.approx(by_hand_pairs, rel=1e-4)
+    assert per_sample.bc_loss(obs, actions).item() == pytest.approx(by_hand_samples, rel=1e-4)
+    with pytest.raises(ConfigError, match="does not fit the categorical policy"):
+        daequil.DAeQuIL(daequil.Config(bc_loss="mse-pairwise"), "CartPole-v1", _round(np.zeros((1, 4)), np.zeros(1), 0))
+
+
 def test_discrete_moments_use_probabilities_and_one_hot_labels():
     first = _round(np.zeros((2, 4)), [0, 1], 0)
     first.expert_actions = np.array([0, 1])
@@ -124,3 +143,5 @@ def test_presets_and_config_errors():
     assert daequil.make_moments(daequil.Config(forest_units="metres"), FOREST, 4, 1).units == "metres"
     with pytest.raises(ConfigError, match="moments must be"):
         daequil.Config(moments="reward")
+    with pytest.raises(ConfigError, match="bc_loss must be auto, ce, mse or mse-pairwise"):
+        daequil.Config(bc_loss="l1")

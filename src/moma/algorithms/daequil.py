@@ -43,9 +43,13 @@ from moma.algorithms.interactive import (
 )
 from moma.algorithms.moments import CRASH_MODES, FOREST_UNITS, ForestMoments, MomentMap, StateActionMoments
 from moma.errors import ConfigError
-from moma.game.onq import bc_cross_entropy, bc_mse, discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
+from moma.game.onq import bc_cross_entropy, bc_mse, bc_mse_pairwise, discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
 from moma.nets import mlp
 from moma.seeding import torch_generator
+
+
+#: DAeQuIL's BC losses: cross-entropy (discrete), per-sample MSE, MSE over all pairs of the batch.
+BC_LOSSES = ("ce", "mse", "mse-pairwise")
 
 
 @dataclass(frozen=True)
@@ -62,7 +66,7 @@ class Config(InteractiveConfig):
     gp_weight: float = field(default=5.0, metadata={"help": "f gradient penalty weight (Tables 12 and 14: 5)"})
     gp_target: float = field(default=0.0, metadata={"help": "f gradient penalty target (Tables 12 and 14: 0)"})
     bc_scale: float = field(default=1.0, metadata={"help": "scale of the BC term on round 0's expert data (Table 12: 1; Table 14: 5e-2)"})
-    bc_loss: str = field(default="auto", metadata={"help": "BC loss: auto (ce for discrete, mse for continuous), ce or mse"})
+    bc_loss: str = field(default="auto", metadata={"help": "BC loss: auto (ce for discrete, mse for continuous), ce, mse, or mse-pairwise (continuous: the mean over every (prediction, label) pair of the batch, which pulls each prediction to the batch's mean label; what the authors' forest code computes)"})
     moments: str = field(default="auto", metadata={"help": "moments m(s, a): auto (forest on the forest, else state-action), state-action or forest"})
     forest_crash: str = field(default="soft", metadata={"help": "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)"})
     forest_units: str = field(default="unit", metadata={"help": "units of the forest moments' state part: unit (x / 100, y / 100, theta / pi) or metres (metres and radians, as the authors' notebook)"})
@@ -77,7 +81,7 @@ class Config(InteractiveConfig):
             (len(self.f_hidden) >= 1 and all(int(h) >= 1 for h in self.f_hidden), "f_hidden", "a list of positive sizes"),
             (self.gp_weight >= 0, "gp_weight", "at least 0"),
             (self.bc_scale >= 0, "bc_scale", "at least 0"),
-            (self.bc_loss in ("auto", "ce", "mse"), "bc_loss", "auto, ce or mse"),
+            (self.bc_loss in ("auto", *BC_LOSSES), "bc_loss", "auto, " + ", ".join(BC_LOSSES[:-1]) + " or " + BC_LOSSES[-1]),
             (self.moments in ("auto", "state-action", "forest"), "moments", "auto, state-action or forest"),
             (self.forest_crash in CRASH_MODES, "forest_crash", " or ".join(CRASH_MODES)),
             (self.forest_units in FOREST_UNITS, "forest_units", " or ".join(FOREST_UNITS)),
@@ -120,7 +124,7 @@ class DAeQuIL:
         self.policy = make_learner_policy(cfg, env_id, first)
         discrete = self.policy.head == "categorical"
         bc = cfg.bc_loss if cfg.bc_loss != "auto" else ("ce" if discrete else "mse")
-        if bc not in ("ce", "mse") or (bc == "ce") != discrete:
+        if bc not in BC_LOSSES or (bc == "ce") != discrete:
             raise ConfigError(f"daequil: bc_loss {cfg.bc_loss!r} does not fit the {self.policy.head} policy of {env_id}")
         self.bc = bc
         m_obs_dim = first.moment_obs(cfg.discriminator_obs).reshape(len(first), -1).shape[1]
@@ -170,7 +174,8 @@ class DAeQuIL:
         if self.bc == "ce":
             return bc_cross_entropy(raw, actions)
         target = self.policy.scaler.to_unit(actions) if self.policy.scaler is not None else actions
-        return bc_mse(self.policy.unit_action(raw), target)
+        loss = bc_mse_pairwise if self.bc == "mse-pairwise" else bc_mse
+        return loss(self.policy.unit_action(raw), target)
 
     def policy_loss(self, batches: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]], layers, bc_obs, bc_actions):
         """The FTRL loss on one batch per round: ``batches[k] = (obs, moment obs, expert moments)``
