@@ -55,8 +55,8 @@ def test_policy_loss_on_hand_made_discriminators():
 def test_pairwise_bc_pulls_to_the_batch_mean_label():
     # Two states labelled pi / 4 and pi (units -0.5 and 1); the policy proposes different headings at them.
     r0 = _round([[50.0, 20.0, math.pi / 2, 0.0], [40.0, 30.0, math.pi / 2, 1.0]], [[math.pi / 4], [math.pi]], 0)
-    pairwise = daequil.DAeQuIL(daequil.config_for(FOREST, bc_loss="mse-pairwise"), FOREST, r0)
-    per_sample = daequil.DAeQuIL(daequil.config_for(FOREST), FOREST, r0)
+    pairwise = daequil.DAeQuIL(daequil.config_for(FOREST), FOREST, r0)  # the preset
+    per_sample = daequil.DAeQuIL(daequil.config_for(FOREST, bc_loss="mse"), FOREST, r0)
     per_sample.policy.load_state_dict(pairwise.policy.state_dict())
     obs, actions = torch.tensor(r0.obs), torch.tensor(r0.expert_actions)
     with torch.no_grad():
@@ -134,6 +134,7 @@ def test_same_seed_same_numbers():
 def test_presets_and_config_errors():
     cfg = daequil.config_for(FOREST)
     assert (cfg.pi_steps, cfg.bc_scale, tuple(cfg.f_hidden)) == (2_000, 5e-2, (32, 32))  # Table 14, Appendix D
+    assert cfg.bc_loss == "mse-pairwise"  # the authors' forest BC term
     lander = daequil.config_for("moma/LunarLanderTruncated-v3")
     assert (lander.pi_steps, lander.f_steps, lander.gp_weight, lander.bc_scale) == (3_000, 1_000, 5.0, 1.0)  # Table 12
     with pytest.raises(ConfigError, match="forest_crash must be"):

@@ -10,6 +10,9 @@ states. Then, instead of regressing the labels:
    sum_i E_{s in round i}[f_i(m(s, pi(s)))] + bc_scale * l_BC(round 0's expert data),
    every round's discriminator kept (frozen) and all of them evaluated batched.
 
+On the forest the BC term is the authors' pairwise one (``bc_loss="mse-pairwise"``, the preset):
+it keeps the policy near the demonstrator's mean heading without regressing each state's label.
+
 m(s, a) are the user's moments (``moma.algorithms.moments``): (s, a) by default, action
 probabilities for discrete actions; on the forest the crash indicator, the state and
 |proposed heading - current heading|. Because f compares moments rather than actions, a learner
@@ -92,8 +95,14 @@ class Config(InteractiveConfig):
                 raise ConfigError(f"daequil: {name} must be {expected}, got {getattr(self, name)!r}")
 
 
-#: Environment presets: the forest's values (Table 14, and Appendix D's discriminator of 32).
-PRESETS = {"moma/Forest-v0": {"pi_steps": 2_000, "bc_scale": 5e-2, "f_hidden": (32, 32)}}
+#: Environment presets: the forest's values (Table 14, and Appendix D's discriminator of 32), with
+#: the BC term as the authors' forest code computes it (``mse-pairwise``: each prediction against
+#: every label of the batch, which pulls it to the batch's mean heading). Per-sample MSE regresses
+#: each state's label, which on the forest is the conditional-mean swerve that flies into the tree;
+#: measured on layout 5, 10 trials, mean of rounds 1-9: 13.3 +- 2.6 with the pairwise term against
+#: 10.7 +- 3.1 per sample (the notebook re-implemented, ``benchmarks/forest_protocols.py``: 16.8
+#: against 11.1).
+PRESETS = {"moma/Forest-v0": {"pi_steps": 2_000, "bc_scale": 5e-2, "f_hidden": (32, 32), "bc_loss": "mse-pairwise"}}
 
 
 def config_for(env_id: str, **overrides) -> Config:
