@@ -67,8 +67,33 @@ def test_pairwise_bc_pulls_to_the_batch_mean_label():
     by_hand_samples = ((p[0] - labels[0]) ** 2 + (p[1] - labels[1]) ** 2) / 2
     assert pairwise.bc_loss(obs, actions).item() == pytest.approx(by_hand_pairs, rel=1e-4)
     assert per_sample.bc_loss(obs, actions).item() == pytest.approx(by_hand_samples, rel=1e-4)
+    # a cloned round 0 (first_round="bc") regresses each label, whatever the FTRL step's BC term
+    assert pairwise.bc_loss(obs, actions, per_sample=True).item() == pytest.approx(by_hand_samples, rel=1e-4)
     with pytest.raises(ConfigError, match="does not fit the categorical policy"):
         daequil.DAeQuIL(daequil.Config(bc_loss="mse-pairwise"), "CartPole-v1", _round(np.zeros((1, 4)), np.zeros(1), 0))
+
+
+def test_state_weighting_by_hand():
+    # Round 0 (50 expert states, BC only), rounds 1 and 2 with 30 and 20 states: N = 100.
+    learner = daequil.DAeQuIL(daequil.config_for(FOREST, round_weighting="states"), FOREST,
+                              _round(np.zeros((50, 4)), np.zeros((50, 1)), 0))
+    weights, bc = learner.ftrl_weights([30, 20], n_first=50, n_total=100)
+    assert weights.tolist() == pytest.approx([0.3, 0.2])
+    assert bc == pytest.approx(0.05 * 0.5)  # Table 14's 5e-2 times |D_0| / N
+    plain = daequil.DAeQuIL(daequil.config_for(FOREST), FOREST, _round(np.zeros((50, 4)), np.zeros((50, 1)), 0))
+    assert plain.ftrl_weights([30, 20], n_first=50, n_total=100) == (None, 0.05)
+
+
+def test_a_cloned_first_round_has_no_discriminator():
+    cfg = daequil.config_for(FOREST, rounds=2, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1,
+                             first_round="bc", first_round_steps=7, round_weighting="states")
+    result = daequil.train(FOREST, cfg, seed=0, progress=False, log=None)
+    assert sorted(result.trainer.discriminators) == [1]  # round 0 cloned the expert, round 1 has its f
+    assert result.aggregate.round_ids == [0, 1]
+    with pytest.raises(ConfigError, match="first_round must be"):
+        daequil.Config(first_round="dagger")
+    with pytest.raises(ConfigError, match="round_weighting must be"):
+        daequil.Config(round_weighting="uniform")
 
 
 def test_discrete_moments_use_probabilities_and_one_hot_labels():

@@ -58,6 +58,24 @@ def test_ftrl_policy_loss_by_hand():
     assert learner_m.grad.squeeze(-1).tolist() == [[1.0, 1.0], [-0.5, -0.5]]
 
 
+def test_ftrl_policy_loss_with_round_weights_by_hand():
+    # The same two rounds: gaps 2 (round 0) and -3 (round 1). Weights 0.5 and 1:
+    # gap = 0.5 * 2 + 1 * (-3) = -2; pi_loss = -2 + 0.1 * 0.5 = -1.95.
+    layers = stack_mlps([_linear([2.0], 1.0), _linear([-1.0], 0.0)])
+    learner_m = torch.tensor([[[1.0], [3.0]], [[2.0], [6.0]]], requires_grad=True)
+    expert_m = torch.tensor([[[0.0], [2.0]], [[1.0], [1.0]]])
+    f_learner = stacked_mlp(layers, learner_m).squeeze(-1)
+    f_expert = stacked_mlp(layers, expert_m).squeeze(-1)
+    loss, m = ftrl_policy_loss(f_learner, f_expert, torch.tensor(0.5), bc_scale=0.1, round_weights=torch.tensor([0.5, 1.0]))
+    assert float(m["pi_gap"]) == pytest.approx(-2.0)
+    assert float(loss.detach()) == pytest.approx(-1.95)
+    loss.backward()
+    # round 0: slope 2, batch of 2, weight 0.5 -> 0.5 each; round 1: slope -1, batch 2, weight 1 -> -0.5
+    assert learner_m.grad.squeeze(-1).tolist() == [[0.5, 0.5], [-0.5, -0.5]]
+    with pytest.raises(ValueError, match="round_weights has shape"):
+        ftrl_policy_loss(f_learner, f_expert, torch.tensor(0.5), bc_scale=0.1, round_weights=torch.ones(3))
+
+
 def test_stacked_mlp_matches_each_network():
     torch.manual_seed(0)
     nets = [nn.Sequential(nn.Linear(3, 5), nn.ReLU(), nn.Linear(5, 4), nn.ReLU(), nn.Linear(4, 1)) for _ in range(3)]

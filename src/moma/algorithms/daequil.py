@@ -74,6 +74,9 @@ class Config(InteractiveConfig):
     forest_crash: str = field(default="soft", metadata={"help": "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)"})
     forest_units: str = field(default="unit", metadata={"help": "units of the forest moments' state part: unit (x / 100, y / 100, theta / pi) or metres (metres and radians, as the authors' notebook)"})
     discriminator_obs: str = field(default="full", metadata={"help": "states f reads: full (info['full_obs'] where the env has it) or learner"})
+    round_weighting: str = field(default="rounds", metadata={"help": "FTRL weights: rounds (every round's loss weighs 1, bc_scale on BC) or states (every aggregated state weighs the same: round i by |D_i| / N, BC by bc_scale |D_0| / N, as the authors' forest code)"})
+    first_round: str = field(default="ftrl", metadata={"help": "round 0 (the expert's rollouts): ftrl (a discriminator and the FTRL step, like every round) or bc (behavioural cloning only, no discriminator, as the authors' code)"})
+    first_round_steps: int | None = field(default=None, metadata={"help": "BC steps of round 0 when first_round is bc (none: pi_steps)"})
 
     def __post_init__(self):
         super().__post_init__()
@@ -89,6 +92,9 @@ class Config(InteractiveConfig):
             (self.forest_crash in CRASH_MODES, "forest_crash", " or ".join(CRASH_MODES)),
             (self.forest_units in FOREST_UNITS, "forest_units", " or ".join(FOREST_UNITS)),
             (self.discriminator_obs in ("full", "learner"), "discriminator_obs", "full or learner"),
+            (self.round_weighting in ("rounds", "states"), "round_weighting", "rounds or states"),
+            (self.first_round in ("ftrl", "bc"), "first_round", "ftrl or bc"),
+            (self.first_round_steps is None or self.first_round_steps >= 0, "first_round_steps", "at least 0 or None"),
         ]
         for ok, name, expected in checks:
             if not ok:
@@ -178,17 +184,21 @@ class DAeQuIL:
         return f, {**{k: v / max(self.cfg.f_steps, 1) for k, v in totals.items()}, "f_gap_round": gap}
 
     # -- the policy's FTRL step -----------------------------------------------------------------------
-    def bc_loss(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    def bc_loss(self, obs: torch.Tensor, actions: torch.Tensor, per_sample: bool = False) -> torch.Tensor:
+        """The BC term by ``bc_loss``; ``per_sample`` regresses each state's label whatever it is."""
         raw = self.policy(self.policy.prepare(obs))
         if self.bc == "ce":
             return bc_cross_entropy(raw, actions)
         target = self.policy.scaler.to_unit(actions) if self.policy.scaler is not None else actions
-        loss = bc_mse_pairwise if self.bc == "mse-pairwise" else bc_mse
+        loss = bc_mse_pairwise if self.bc == "mse-pairwise" and not per_sample else bc_mse
         return loss(self.policy.unit_action(raw), target)
 
-    def policy_loss(self, batches: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]], layers, bc_obs, bc_actions):
+    def policy_loss(self, batches: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]], layers, bc_obs, bc_actions,
+                    round_weights: torch.Tensor | None = None, bc_scale: float | None = None):
         """The FTRL loss on one batch per round: ``batches[k] = (obs, moment obs, expert moments)``
-        of round k's samples (equal batch sizes), ``layers`` the rounds' stacked discriminators."""
+        of round k's samples (equal batch sizes), ``layers`` the rounds' stacked discriminators.
+        ``round_weights``, ``bc_scale``: the weights of the rounds' gaps and of BC (default: 1
+        each and the config's bc_scale; see ``ftrl_weights``)."""
         k, b = len(batches), len(batches[0][0])
         obs = torch.cat([o for o, _, _ in batches])
         m_obs = torch.cat([m for _, m, _ in batches])
@@ -196,7 +206,41 @@ class DAeQuIL:
         learner_m = self.moments(m_obs, action_representation(self.policy, obs)).reshape(k, b, -1)
         f_learner = stacked_mlp(layers, learner_m, self.cfg.activation).squeeze(-1)
         f_expert = stacked_mlp(layers, expert_m, self.cfg.activation).squeeze(-1)
-        return ftrl_policy_loss(f_learner, f_expert, self.bc_loss(bc_obs, bc_actions), self.cfg.bc_scale)
+        scale = self.cfg.bc_scale if bc_scale is None else bc_scale
+        return ftrl_policy_loss(f_learner, f_expert, self.bc_loss(bc_obs, bc_actions), scale, round_weights)
+
+    def ftrl_weights(self, round_sizes: list[int], n_first: int, n_total: int) -> tuple[torch.Tensor | None, float]:
+        """(weights of the rounds' gaps, weight of BC) by ``round_weighting``.
+
+        rounds: every round's gap weighs 1 and BC ``bc_scale`` (FTRL on the sum of the rounds' losses).
+        states: every aggregated state weighs the same, so round i's gap weighs |D_i| / N and BC
+        ``bc_scale`` |D_0| / N, N the aggregate's size: the authors' forest code, whose loss is the
+        mean over all aggregated states of their round's f, times (1 - |D_0| / N), plus
+        ``bc_scale`` |D_0| / N times BC. Long rollouts then count for more than short ones, and BC
+        fades as learner data comes in.
+        """
+        if self.cfg.round_weighting == "rounds":
+            return None, self.cfg.bc_scale
+        n = float(n_total)
+        return torch.tensor([size / n for size in round_sizes], dtype=torch.float32), self.cfg.bc_scale * n_first / n
+
+    def clone_first_round(self, first: RoundData) -> dict[str, float]:
+        """Round 0 with ``first_round="bc"``: behavioural cloning on the expert's rollouts alone,
+        each state's label regressed (the authors' round 0), whatever the FTRL step's BC term."""
+        obs = torch.as_tensor(first.obs, dtype=torch.float32)
+        actions = torch.as_tensor(first.expert_actions)
+        actions = actions.long() if self.bc == "ce" else actions.float().reshape(len(actions), -1)
+        steps = self.cfg.pi_steps if self.cfg.first_round_steps is None else self.cfg.first_round_steps
+        total = 0.0
+        for _ in range(steps):
+            j = torch.randint(len(obs), (self.cfg.batch_size,), generator=self.generator)
+            loss = self.bc_loss(obs[j], actions[j], per_sample=True)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            total += float(loss.detach())
+        self.policy.eval()
+        return {"bc_loss": total / max(steps, 1), "discriminators": 0.0}
 
     def update(self, aggregate: Aggregate, round_index: int) -> dict[str, float]:
         if not self.cfg.warm_start and round_index > 0:
@@ -205,15 +249,18 @@ class DAeQuIL:
                     module.reset_parameters()
             self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=self.cfg.lr)
         self.policy.eval()
-        f, f_metrics = self.fit_discriminator(aggregate.get(round_index))
-        self.discriminators[round_index] = f
-        rounds = [r for r in aggregate.round_ids if r in self.discriminators]
         for r in list(self.discriminators):  # rounds dropped by the cap take their f with them
             if r not in aggregate.round_ids:
                 del self.discriminators[r]
+        first = aggregate.rounds[0]
+        if round_index == 0 and self.cfg.first_round == "bc":
+            return self.clone_first_round(first)
+        f, f_metrics = self.fit_discriminator(aggregate.get(round_index))
+        self.discriminators[round_index] = f
+        rounds = [r for r in aggregate.round_ids if r in self.discriminators]
         layers = stack_mlps([self.discriminators[r] for r in rounds])
         per_round = [self.round_moments(aggregate.get(r)) for r in rounds]
-        first = aggregate.rounds[0]
+        round_weights, bc_scale = self.ftrl_weights([len(aggregate.get(r)) for r in rounds], len(first), aggregate.n_samples)
         bc_obs = torch.as_tensor(first.obs, dtype=torch.float32)
         bc_actions = torch.as_tensor(first.expert_actions)
         bc_actions = bc_actions.long() if self.bc == "ce" else bc_actions.float().reshape(len(bc_actions), -1)
@@ -225,7 +272,7 @@ class DAeQuIL:
                 idx = torch.randint(len(obs), (bs,), generator=self.generator)
                 batches.append((obs[idx], m_obs[idx], expert_m[idx]))
             j = torch.randint(len(bc_obs), (bs,), generator=self.generator)
-            loss, metrics = self.policy_loss(batches, layers, bc_obs[j], bc_actions[j])
+            loss, metrics = self.policy_loss(batches, layers, bc_obs[j], bc_actions[j], round_weights, bc_scale)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()

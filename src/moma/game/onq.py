@@ -60,15 +60,24 @@ def ftrl_policy_loss(
     f_values_expert: torch.Tensor,
     bc_loss: torch.Tensor,
     bc_scale: float,
+    round_weights: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """The policy's FTRL loss: sum over rounds of the per-round gap, plus bc_scale * BC.
+    """The policy's FTRL loss: the weighted sum over rounds of the per-round gap, plus bc_scale * BC.
 
     f_values_learner: (rounds, batch) f_i(m(s, pi(s))) on a batch of round i's states (row i),
     differentiable in the policy. f_values_expert: (rounds, batch) f_i(m(s, pi_E(s))) at the same
     states (constant in pi). bc_loss: the scalar BC term on the first round's expert data.
+    round_weights: (rounds,) weight of each round's gap; None weighs every round 1 (the sum).
     """
-    learner_term = f_values_learner.mean(dim=1).sum()
-    expert_term = f_values_expert.detach().mean(dim=1).sum()
+    learner_means = f_values_learner.mean(dim=1)
+    expert_means = f_values_expert.detach().mean(dim=1)
+    if round_weights is not None:
+        round_weights = torch.as_tensor(round_weights, dtype=learner_means.dtype, device=learner_means.device)
+        if round_weights.shape != learner_means.shape:
+            raise ValueError(f"round_weights has shape {tuple(round_weights.shape)}, expected ({len(learner_means)},)")
+        learner_means, expert_means = learner_means * round_weights, expert_means * round_weights
+    learner_term = learner_means.sum()
+    expert_term = expert_means.sum()
     gap = learner_term - expert_term
     pi_loss = gap + bc_scale * bc_loss
     return pi_loss, {
