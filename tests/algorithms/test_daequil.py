@@ -80,7 +80,7 @@ def test_state_weighting_by_hand():
     weights, bc = learner.ftrl_weights([30, 20], n_first=50, n_total=100)
     assert weights.tolist() == pytest.approx([0.3, 0.2])
     assert bc == pytest.approx(0.05 * 0.5)  # Table 14's 5e-2 times |D_0| / N
-    plain = daequil.DAeQuIL(daequil.config_for(FOREST), FOREST, _round(np.zeros((50, 4)), np.zeros((50, 1)), 0))
+    plain = daequil.DAeQuIL(daequil.config_for(FOREST, round_weighting="rounds"), FOREST, _round(np.zeros((50, 4)), np.zeros((50, 1)), 0))
     assert plain.ftrl_weights([30, 20], n_first=50, n_total=100) == (None, 0.05)
 
 
@@ -132,20 +132,22 @@ def test_the_best_response_increases_its_objective():
 
 
 def test_every_round_keeps_its_discriminator_and_the_cap_drops_both():
-    cfg = daequil.config_for(FOREST, rounds=3, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1)
+    # round 0 with its own f (the forest preset clones round 0 instead: see the cloned-round test)
+    cfg = daequil.config_for(FOREST, rounds=3, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1, first_round="ftrl")
     result = daequil.train(FOREST, cfg, seed=0, progress=False, log=None)
     assert result.aggregate.round_ids == [0, 1, 2]
     assert sorted(result.trainer.discriminators) == [0, 1, 2]
     assert len({id(f) for f in result.trainer.discriminators.values()}) == 3
     small = daequil.config_for(FOREST, rounds=3, pi_steps=5, f_steps=5, trajs_per_round=2, eval_episodes=1,
-                               max_samples=len(result.aggregate.rounds[0]) + 1)
+                               max_samples=len(result.aggregate.rounds[0]) + 1, first_round="ftrl")
     capped = daequil.train(FOREST, small, seed=0, progress=False, log=None)
     assert capped.aggregate.round_ids[0] == 0 and 1 not in capped.aggregate.round_ids
     assert sorted(capped.trainer.discriminators) == capped.aggregate.round_ids
 
 
 def test_same_seed_same_numbers():
-    cfg = daequil.config_for(FOREST, rounds=2, pi_steps=15, f_steps=15, trajs_per_round=1, eval_episodes=1)
+    cfg = daequil.config_for(FOREST, rounds=2, pi_steps=15, f_steps=15, trajs_per_round=1, eval_episodes=1,
+                             first_round_steps=15)
     a = daequil.train(FOREST, cfg, seed=2, progress=False, log=None)
     b = daequil.train(FOREST, cfg, seed=2, progress=False, log=None)
     assert [e["mean"] for e in a.evals] == [e["mean"] for e in b.evals]
@@ -159,7 +161,10 @@ def test_same_seed_same_numbers():
 def test_presets_and_config_errors():
     cfg = daequil.config_for(FOREST)
     assert (cfg.pi_steps, cfg.bc_scale, tuple(cfg.f_hidden)) == (2_000, 5e-2, (32, 32))  # Table 14, Appendix D
-    assert cfg.bc_loss == "mse-pairwise"  # the authors' forest BC term
+    assert (cfg.bc_loss, cfg.round_weighting, cfg.first_round, cfg.first_round_steps) == (
+        "mse-pairwise", "states", "bc", 5_000)  # as the authors' forest code
+    assert (lander_defaults := daequil.config_for("moma/LunarLanderTruncated-v3")).round_weighting == "rounds"
+    assert (lander_defaults.first_round, lander_defaults.bc_loss) == ("ftrl", "auto")
     lander = daequil.config_for("moma/LunarLanderTruncated-v3")
     assert (lander.pi_steps, lander.f_steps, lander.gp_weight, lander.bc_scale) == (3_000, 1_000, 5.0, 1.0)  # Table 12
     with pytest.raises(ConfigError, match="forest_crash must be"):

@@ -172,7 +172,8 @@ def test_forest_figure_runs_through_the_runner_report_and_figure4(tmp_path):
     from moma.experiments import InProcessExecutor, RunSpec, build_report, get_figure, run_sweep
 
     tiny = {"dagger": {"rounds": 2, "steps": 30, "trajs_per_round": 1, "eval_episodes": 1},
-            "daequil": {"rounds": 2, "pi_steps": 10, "f_steps": 10, "trajs_per_round": 1, "eval_episodes": 1}}
+            "daequil": {"rounds": 2, "pi_steps": 10, "f_steps": 10, "trajs_per_round": 1, "eval_episodes": 1,
+                        "first_round_steps": 10}}
     specs = [RunSpec(s.algorithm, s.env, seed=s.seed, overrides=tiny[s.algorithm])
              for s in get_figure("forest").runs("quick") if s.seed == 0]
     summary = run_sweep(specs, tmp_path, InProcessExecutor(threads_per_run=1), figure=get_figure("forest"),

@@ -10,8 +10,9 @@ states. Then, instead of regressing the labels:
    sum_i E_{s in round i}[f_i(m(s, pi(s)))] + bc_scale * l_BC(round 0's expert data),
    every round's discriminator kept (frozen) and all of them evaluated batched.
 
-On the forest the BC term is the authors' pairwise one (``bc_loss="mse-pairwise"``, the preset):
-it keeps the policy near the demonstrator's mean heading without regressing each state's label.
+On the forest the preset follows the authors' code (see ``PRESETS``): round 0 clones the
+demonstrations, the FTRL loss weighs every aggregated state the same, and its BC term is pairwise,
+which keeps the policy near the demonstrator's mean heading without regressing each state's label.
 
 m(s, a) are the user's moments (``moma.algorithms.moments``): (s, a) by default, action
 probabilities for discrete actions; on the forest the crash indicator, the state and
@@ -101,14 +102,18 @@ class Config(InteractiveConfig):
                 raise ConfigError(f"daequil: {name} must be {expected}, got {getattr(self, name)!r}")
 
 
-#: Environment presets: the forest's values (Table 14, and Appendix D's discriminator of 32), with
-#: the BC term as the authors' forest code computes it (``mse-pairwise``: each prediction against
-#: every label of the batch, which pulls it to the batch's mean heading). Per-sample MSE regresses
-#: each state's label, which on the forest is the conditional-mean swerve that flies into the tree;
-#: measured on layout 5, 10 trials, mean of rounds 1-9: 13.3 +- 2.6 with the pairwise term against
-#: 10.7 +- 3.1 per sample (the notebook re-implemented, ``benchmarks/forest_protocols.py``: 16.8
-#: against 11.1).
-PRESETS = {"moma/Forest-v0": {"pi_steps": 2_000, "bc_scale": 5e-2, "f_hidden": (32, 32), "bc_loss": "mse-pairwise"}}
+#: Environment presets: the forest's values (Table 14, and Appendix D's discriminator of 32), run
+#: as the authors' forest code runs them:
+#: - the BC term pairwise (``mse-pairwise``: each prediction against every label of the batch,
+#:   which pulls it to the batch's mean heading). Per-sample MSE regresses each state's label,
+#:   which on the forest is the conditional-mean swerve that flies into the tree;
+#: - every aggregated state weighing the same in the FTRL loss (``round_weighting="states"``), so
+#:   BC fades as learner data comes in;
+#: - round 0 cloning the demonstrations (``first_round="bc"``, 5e3 steps as DAgger's Table 15).
+#: Measured on layout 5, 10 trials each, mean J of rounds 1-9 (README): all three 17.3 +- 3.7 (9
+#: trials so far); the pairwise term alone 13.3 +- 2.6; none of them 10.7 +- 3.1; DAgger 7.5 +- 1.4.
+PRESETS = {"moma/Forest-v0": {"pi_steps": 2_000, "bc_scale": 5e-2, "f_hidden": (32, 32), "bc_loss": "mse-pairwise",
+                              "round_weighting": "states", "first_round": "bc", "first_round_steps": 5_000}}
 
 
 def config_for(env_id: str, **overrides) -> Config:

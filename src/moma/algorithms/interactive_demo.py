@@ -90,9 +90,10 @@ def forest_figure_from_store(store_dir: str | Path, out: str | Path | None = Non
 
 # -- moma demo ------------------------------------------------------------------------------------------
 
-#: The demo's shortened settings (the paper's: 10 rounds, 5e3 DAgger steps, 2e3 + 1e3 DAeQuIL steps).
+#: The demo's shortened settings (the paper's: 10 rounds, 5e3 DAgger steps, 2e3 + 1e3 DAeQuIL steps,
+#: and DAeQuIL's round 0 cloned for 5e3 steps as DAgger's).
 QUICK = {"dagger": {"rounds": 5, "steps": 1_500, "trajs_per_round": 5},
-         "daequil": {"rounds": 5, "pi_steps": 600, "f_steps": 300, "trajs_per_round": 5}}
+         "daequil": {"rounds": 5, "pi_steps": 600, "f_steps": 300, "trajs_per_round": 5, "first_round_steps": 1_500}}
 FULL = {"dagger": {"rounds": 10}, "daequil": {"rounds": 10}}
 
 
