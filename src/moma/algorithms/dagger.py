@@ -6,7 +6,8 @@ adds the round to the aggregate and retrains the policy by supervised learning o
 (cross-entropy for discrete actions, MSE for continuous ones). J is measured after every round.
 
 On the forest, regressing the demonstrator's two-sided swerves with MSE gives their mean, which is
-straight ahead: the failure the paper shows (Figure 4, centre). DAeQuIL's moments fix it. How badly
+straight ahead: the failure the paper shows (Figure 4, centre). DAeQuIL's moments fix it (16.9
+against 7.5 over 10 trials with DAeQuIL's forest preset). How badly
 DAgger fails depends on round 0's labels: with the demonstrator's actions (the default) it
 scores 7.5 on layout 5; with the authors' notebook's labels (``demo_labels="headings"``: each
 state's own heading, so "keep going" in front of every tree) 4.5 over 10 trials, the paper's
