@@ -14,24 +14,30 @@ to find out what moma's forest result depends on. It follows the notebook step b
   the learner points), target 0), then takes 2e3 policy steps on the mean over aggregated
   learner states of their round's f, times (1 - |D_0| / N), plus 5e-2 |D_0| / N times BC.
 
-``--protocol`` picks the demonstration labels and the BC term:
+``--protocol`` picks the demonstration labels and the BC term (``--labels`` and ``--bc`` set each apart):
 
 - ``authors``: as the notebook: each demonstration state is labelled with its own heading
-  (``U = trajs[:, -1]``, the action that led into it), and DAeQuIL's BC term compares a (32, 1)
-  prediction with a (32,) target, which broadcasts to all 32 x 32 pairs;
-- ``corrected``: each state labelled with the demonstrator's action there, and BC per sample.
+  (``--labels headings``: ``U = trajs[:, -1]``, the action that led into it), and DAeQuIL's BC
+  term compares a (32, 1) prediction with a (32,) target, which broadcasts to all 32 x 32 pairs
+  (``--bc broadcast``: every prediction pulled to the batch's mean label);
+- ``corrected``: each state labelled with the demonstrator's action there (``--labels actions``),
+  and BC per sample (``--bc per-sample``).
 
-Measured on layout 5 (one core, mean over rounds 1-9, one trial per seed):
+Measured on layout 5 (one core, mean over rounds 1-9, one trial per seed, seeds 0-9 unless said):
 
-    python benchmarks/forest_protocols.py dagger  --protocol authors   --seeds 0-4   #  2.9 +- 0.7 (5 trials)
-    python benchmarks/forest_protocols.py daequil --protocol authors   --seeds 0-7   # 13.5 +- 1.9 (8 trials)
-    python benchmarks/forest_protocols.py dagger  --protocol corrected --seeds 0-3   #  7.3 +- 2.6 (4 trials)
-    python benchmarks/forest_protocols.py daequil --protocol corrected --seeds 0-5   # 11.1 +- 2.4 (6 trials)
+    python benchmarks/forest_protocols.py dagger  --labels headings                 #  2.9 +- 0.7 (seeds 0-4)
+    python benchmarks/forest_protocols.py dagger  --labels actions                  #  8.0 +- 2.8
+    python benchmarks/forest_protocols.py daequil --labels headings --bc broadcast  # 13.5 +- 1.9 (seeds 0-7)
+    python benchmarks/forest_protocols.py daequil --labels headings --bc per-sample #  3.4 +- 0.8
+    python benchmarks/forest_protocols.py daequil --labels actions  --bc broadcast  # 16.8 +- 2.3
+    python benchmarks/forest_protocols.py daequil --labels actions  --bc per-sample # 14.0 +- 2.4
 
-About 2 minutes per trial (3 when the core is shared). Under the authors' labels DAeQuIL scores
-4.7x DAgger (the notebook's own printout, rounds 1-9: 20.4 against 5.5); with the demonstrator's actions as
-labels the ratio is 1.5x, which is what moma measures (``moma train dagger|daequil --env
-moma/Forest-v0``: 7.5 and 10.7, 1.43x).
+About 2 minutes per trial (3 when the core is shared). The notebook's 4.7x (its own printout, rounds 1-9:
+20.4 against 5.5) needs both departures: its labels sink DAgger (2.9), and its broadcast BC keeps
+DAeQuIL afloat under them (13.5; with per-sample BC the labels sink DAeQuIL too, 3.4). With the
+demonstrator's actions as labels the authors' procedure gives 2.1x with its BC term and 1.75x
+per sample. moma runs the authors' BC term, weights and round 0 as DAeQuIL's forest preset
+(``moma train dagger|daequil --env moma/Forest-v0``: 7.5 and 16.9, 2.25x).
 """
 
 from __future__ import annotations

@@ -324,7 +324,8 @@ def label_first_round(data: "RoundData", how: str, env_id: str) -> "RoundData":
     swerves are attached to the state after them. It is the protocol behind the paper's Figure 9,
     kept as an option to reproduce it; moma's default labels a state with what the expert did there.
     The labels drag DAgger down to the paper's 5.5 regime (4.5 in moma); DAeQuIL's lead does not
-    need them: it comes from the authors' BC term (``benchmarks/forest_protocols.py``)."""
+    need them: under correct labels the authors' procedure is at about 2x DAgger
+    (``benchmarks/forest_protocols.py``), and so is moma's forest preset."""
     if how == "actions":
         return data
     if how != "headings":
