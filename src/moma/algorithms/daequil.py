@@ -229,12 +229,16 @@ class DAeQuIL:
         n = float(n_total)
         return torch.tensor([size / n for size in round_sizes], dtype=torch.float32), self.cfg.bc_scale * n_first / n
 
+    def bc_data(self, first: RoundData) -> tuple[torch.Tensor, torch.Tensor]:
+        """Round 0's (observations, expert labels) as the BC term reads them."""
+        actions = torch.as_tensor(first.expert_actions)
+        actions = actions.long() if self.bc == "ce" else actions.float().reshape(len(actions), -1)
+        return torch.as_tensor(first.obs, dtype=torch.float32), actions
+
     def clone_first_round(self, first: RoundData) -> dict[str, float]:
         """Round 0 with ``first_round="bc"``: behavioural cloning on the expert's rollouts alone,
         each state's label regressed (the authors' round 0), whatever the FTRL step's BC term."""
-        obs = torch.as_tensor(first.obs, dtype=torch.float32)
-        actions = torch.as_tensor(first.expert_actions)
-        actions = actions.long() if self.bc == "ce" else actions.float().reshape(len(actions), -1)
+        obs, actions = self.bc_data(first)
         steps = self.cfg.pi_steps if self.cfg.first_round_steps is None else self.cfg.first_round_steps
         total = 0.0
         for _ in range(steps):
@@ -266,9 +270,7 @@ class DAeQuIL:
         layers = stack_mlps([self.discriminators[r] for r in rounds])
         per_round = [self.round_moments(aggregate.get(r)) for r in rounds]
         round_weights, bc_scale = self.ftrl_weights([len(aggregate.get(r)) for r in rounds], len(first), aggregate.n_samples)
-        bc_obs = torch.as_tensor(first.obs, dtype=torch.float32)
-        bc_actions = torch.as_tensor(first.expert_actions)
-        bc_actions = bc_actions.long() if self.bc == "ce" else bc_actions.float().reshape(len(bc_actions), -1)
+        bc_obs, bc_actions = self.bc_data(first)
         totals: dict[str, float] = {}
         bs = self.cfg.batch_size
         for _ in range(self.cfg.pi_steps):
