@@ -58,6 +58,8 @@ def register(sub) -> None:
     p.add_argument("--retrain", action="store_true", help="train the expert again instead of reusing the cached one")
     p.add_argument("--expert-dir", type=Path, default=None, help="where the demo expert is cached (default: moma's cache)")
     p.add_argument("--full", action="store_true", help="larger budgets for the algorithm sections")
+    p.add_argument("--expert-steps", type=int, default=EXPERT_STEPS,
+                   help=f"PPO steps of the CartPole expert when it is trained (default {EXPERT_STEPS:,}; fewer gives a weaker expert)")
     p.add_argument(
         "--sections",
         default=",".join(SECTIONS),
@@ -73,8 +75,13 @@ def _run(args) -> int:
         from moma.errors import ConfigError
 
         raise ConfigError(f"--sections: unknown {', '.join(unknown)}; expected some of {', '.join(SECTIONS)}")
+    if args.expert_steps < 1:
+        from moma.errors import ConfigError
+
+        raise ConfigError(f"--expert-steps must be at least 1, got {args.expert_steps}")
     report = run_demo(
-        args.out, seed=args.seed, retrain=args.retrain, expert_dir=args.expert_dir, quick=not args.full, sections=sections
+        args.out, seed=args.seed, retrain=args.retrain, expert_dir=args.expert_dir, quick=not args.full, sections=sections,
+        expert_steps=args.expert_steps,
     )
     from moma.console import console
 
@@ -89,6 +96,7 @@ def run_demo(
     expert_dir: Path | None = None,
     quick: bool = True,
     sections: list[str] | None = None,
+    expert_steps: int = EXPERT_STEPS,
 ) -> Path:
     from moma.console import console, progress_bar
     from moma.data import load_demos, save_demos
@@ -116,11 +124,11 @@ def run_demo(
         console.print(f"reusing the cached expert in {ctx.expert_dir} (--retrain to train it again)")
         expert = load_expert(ctx.expert_dir, DEMO_ENV)
     else:
-        console.print(f"training a PPO expert for {DEMO_ENV} ({EXPERT_STEPS} steps, RL Zoo settings) into {ctx.expert_dir}")
+        console.print(f"training a PPO expert for {DEMO_ENV} ({expert_steps} steps, RL Zoo settings) into {ctx.expert_dir}")
         expert = train_expert(
             DEMO_ENV,
             ctx.expert_dir,
-            total_timesteps=EXPERT_STEPS,
+            total_timesteps=expert_steps,
             seed=seed,
             resume=not retrain,
             eval_episodes=0,
