@@ -1,0 +1,93 @@
+"""MkDocs hook: tables of a Config dataclass's fields, read from the code at build time.
+
+A page writes ``<!-- config-table: moma.algorithms.bc.Config -->`` and gets a markdown table of
+every field of that dataclass: name, type, default and help. The help is the field's
+``metadata["help"]`` (the offline and interactive learners, whose help is also the CLI's), else the
+comment on the field's line or on the lines just above it (the online learners write their
+Tables 8 to 10 there). Inherited fields are included, so SQIL's and AdRIL's tables show the SAC
+settings of ``OffPolicyConfig`` too. A dotted path that does not import, or that is not a
+dataclass, fails the build.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import re
+import tokenize
+import typing
+from io import StringIO
+
+MARKER = re.compile(r"<!--\s*config-table:\s*([\w.]+)\s*-->")
+_FIELD_LINE = re.compile(r"^\s*(\w+)\s*:")
+
+
+def resolve(path: str):
+    """The object at a dotted path ``package.module.Name``."""
+    module_name, _, attr = path.rpartition(".")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+def _comments(cls) -> dict[str, str]:
+    """Field name -> the comment of its line (or of the comment lines just above it), over the MRO."""
+    found: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            source = inspect.getsource(klass)
+        except (OSError, TypeError):
+            continue
+        lines = source.splitlines()
+        trailing: dict[int, str] = {}
+        for tok in tokenize.generate_tokens(StringIO(source).readline):
+            if tok.type == tokenize.COMMENT:
+                trailing[tok.start[0]] = tok.string.lstrip("#").strip()
+        above: list[str] = []
+        for number, line in enumerate(lines, start=1):
+            stripped = line.strip()
+            if stripped.startswith("#"):
+                above.append(trailing.get(number, ""))
+                continue
+            match = _FIELD_LINE.match(line)
+            if match and not stripped.startswith(("def ", "class ", "@")):
+                own = trailing.get(number)
+                text = own if own else " ".join(above)
+                if text:
+                    found[match.group(1)] = text
+            above = []
+    return found
+
+
+def _type_name(hint) -> str:
+    text = hint.__name__ if isinstance(hint, type) else str(hint)
+    return text.replace("typing.", "")
+
+
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def config_table(path: str) -> str:
+    """The markdown table of the dataclass at ``path``."""
+    cls = resolve(path)
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"config-table: {path} is not a dataclass")
+    hints = typing.get_type_hints(cls)
+    comments = _comments(cls)
+    rows = ["| field | type | default | what it is (and where the paper says so) |", "|---|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            default = repr(f.default)
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            default = repr(f.default_factory())  # type: ignore[misc]
+        else:
+            default = "(required)"
+        help_text = f.metadata.get("help") or comments.get(f.name, "")
+        rows.append(f"| `{f.name}` | `{_cell(_type_name(hints.get(f.name, f.type)))}` | `{_cell(default)}` | {_cell(help_text)} |")
+    return "\n".join(rows)
+
+
+def on_page_markdown(markdown: str, page, config, files) -> str:  # noqa: ARG001 (MkDocs hook signature)
+    return MARKER.sub(lambda m: config_table(m.group(1)), markdown)

@@ -1,0 +1,104 @@
+# moma's documentation site: `make docs` builds it into site/ with --strict (any warning fails).
+# It builds offline: no plugin fetches anything at build time (no social cards, no privacy
+# plugin downloads, no inventories), and the theme's web fonts are turned off.
+site_name: moma
+site_description: "Game-theoretic imitation learning: the algorithms of 'Of Moments and Matching' (Swamy et al., ICML 2021), their baselines, and an exact tabular toolkit."
+repo_name: moma
+strict: true
+docs_dir: docs
+
+theme:
+  name: material
+  font: false
+  features:
+    - navigation.sections
+    - content.code.copy
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: light mode
+
+# docs/hooks.py expands `<!-- config-table: moma.algorithms.bc.Config -->` into a table of every
+# field of that dataclass (name, type, default, help), read from the code at build time.
+hooks:
+  - docs/hooks.py
+
+# hooks.py is build code, not a page
+exclude_docs: |
+  hooks.py
+
+plugins:
+  - search
+  - autorefs
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_object_full_path: false
+            show_symbol_type_heading: true
+            heading_level: 2
+            members_order: source
+            filters: ["!^_"]
+            merge_init_into_class: true
+            show_if_no_docstring: false
+            separate_signature: true
+            show_signature_annotations: false
+            # moma's docstrings are written as prose with indented lists, not strict Google
+            # sections everywhere: do not warn about what griffe cannot parse as a section
+            docstring_options:
+              warn_unknown_params: false
+              warn_missing_types: false
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - md_in_html
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.arithmatex:
+      generic: true
+  - pymdownx.details
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.superfences
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Concepts: concepts.md
+  - Algorithms:
+      - Behavioural cloning: algorithms/bc.md
+      - ValueDICE: algorithms/valuedice.md
+      - AdVIL: algorithms/advil.md
+      - GAIL: algorithms/gail.md
+      - SQIL: algorithms/sqil.md
+      - AdRIL: algorithms/adril.md
+      - DAgger: algorithms/dagger.md
+      - DAeQuIL: algorithms/daequil.md
+  - The tabular toolkit: tabular.md
+  - Experiments: experiments.md
+  - Formats and Minari: formats.md
+  - Results: results.md
+  - API reference:
+      - Overview: api/index.md
+      - moma.data: api/data.md
+      - moma.experts: api/experts.md
+      - moma.evaluation: api/evaluation.md
+      - moma.policies: api/policies.md
+      - moma.envs: api/envs.md
+      - moma.tabular: api/tabular.md
+      - moma.game: api/game.md
+      - moma.algorithms: api/algorithms.md
+      - moma.experiments: api/experiments.md
