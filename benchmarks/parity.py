@@ -118,12 +118,18 @@ def differences(before: dict, after: dict) -> list[str]:
         b, a = before[name], after[name]
         if b["evals"] != a["evals"]:
             out.append(f"{name}: evaluations differ: {b['evals']} then, {a['evals']} now")
-        for key in sorted(b["final"].keys() | a["final"].keys()):
+        for key in sorted(b["final"].keys()):
             vb, va = b["final"].get(key), a["final"].get(key)
             same = vb == va or (isinstance(vb, float) and isinstance(va, float) and math.isnan(vb) and math.isnan(va))
             if not same:
                 out.append(f"{name}: final {key}: {vb!r} then, {va!r} now")
     return out
+
+
+def added_keys(before: dict, after: dict) -> dict[str, list[str]]:
+    """Final metrics that only the new run reports (not a change of any number)."""
+    return {n: sorted(after[n]["final"].keys() - before[n]["final"].keys()) for n in before.keys() & after.keys()
+            if after[n]["final"].keys() - before[n]["final"].keys()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     diffs = differences(before, results)
     for line in diffs:
         print(line)
+    for name, keys in sorted(added_keys(before, results).items()):
+        print(f"{name}: new final metrics {', '.join(keys)}")
     print(f"{len(results)} cases, {len(diffs)} differences")
     return 1 if diffs else 0
 

@@ -26,16 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from moma.algorithms.online import (
-    OffPolicyConfig,
-    add_common_cli,
-    check_offpolicy_config,
-    expert_rows,
-    load_expert_dataset,
-    make_offpolicy_learner,
-    run_cli,
-    run_learner,
-)
+from moma.algorithms.online import OffPolicyConfig, OnlineLearner, check_offpolicy_config, expert_rows, make_offpolicy_learner
 from moma.errors import ConfigError
 from moma.game.online import WEIGHTINGS
 
@@ -76,29 +67,13 @@ def buffer_kwargs(cfg: Config, expert) -> dict:
     )
 
 
-def build(spec, cfg: Config):
-    """The SB3 learner with AdRIL's buffer (expert rows in place), before any step."""
-    from moma.envs import env_spaces
+class AdRIL(OnlineLearner):
+    """AdRIL as a moma learner: ``AdRIL(env, demos=..., config=AdRIL.Config(...), seed=0).learn(n)``."""
 
-    obs_space, act_space = env_spaces(spec.env)
-    dataset = load_expert_dataset(spec, cfg, obs_space, act_space)
-    return make_offpolicy_learner(spec.env, cfg, spec.seed, buffer_kwargs(cfg, expert_rows(dataset, act_space)))
+    name = NAME
+    Config = Config
 
-
-def train_run(spec, ctx) -> dict[str, float]:
-    """The trainer contract of ``moma.experiments``: AdRIL for ``total_timesteps`` env steps."""
-    cfg = ctx.config(Config())
-    check_config(cfg)
-    model = build(spec, cfg)
-    return run_learner(model, spec, cfg, ctx)
-
-
-def register_cli(subparsers) -> None:
-    p = subparsers.add_parser(
-        NAME, help="AdRIL (reward moments, equation 5) on SAC / soft Q-learning",
-        description="AdRIL: SAC whose replay buffer relabels every round with equation (5)'s cost.",
-    )
-    add_common_cli(p, NAME, Config.total_timesteps)
-    p.add_argument("--sampling", choices=["standard", "balanced"], default=None, help="replay sampling (default standard; balanced: half expert rows, Figure 7)")
-    p.add_argument("--f-update-freq", type=int, default=None, help="environment steps per round (default 1250, Table 10)")
-    p.set_defaults(func=lambda args: run_cli(args, NAME, {"sampling": args.sampling, "f_update_freq": args.f_update_freq}))
+    def build(self):
+        check_config(self.config)
+        rows = expert_rows(self.demos, self.action_space)
+        return make_offpolicy_learner(self.env_id, self.config, self.seed, buffer_kwargs(self.config, rows)), None

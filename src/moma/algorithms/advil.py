@@ -71,7 +71,7 @@ class Config:
     progress: bool = field(True, "draw a progress bar")
 
 
-class AdVIL:
+class AdVILStack:
     """S stacked AdVIL learners (one per seed) on one dataset."""
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
@@ -180,20 +180,21 @@ class AdVIL:
         self.random.load_state_dict(state["random"])
 
 
-def train(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> AdVIL:
+def train_stacked(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> AdVILStack:
     """Train len(seeds) AdVIL learners stacked in this process; returns the learner
     (``learner.policy(k)`` is seed k's policy)."""
-    learner = AdVIL(cfg, data, seeds)
+    learner = AdVILStack(cfg, data, seeds)
     O.fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=NAME)
     return learner
 
 
-def train_run(spec, ctx) -> dict[str, float]:
-    """The experiment runner's entry point (``moma.experiments``): one seed, ``spec.seed``."""
-    cfg = ctx.config(Config())
-    return O.run_with_context(AdVIL, cfg, spec, ctx)
+#: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.
+STACK = AdVILStack
 
 
-def register_cli(subparsers) -> None:
-    O.add_offline_parser(subparsers, NAME, Config, __doc__.split("\n\n")[0], train_run)
-LEARNER = AdVIL
+class AdVIL(O.OfflineLearner):
+    """AdVIL as a moma learner: ``AdVIL(env, demos=..., config=AdVIL.Config(...), seed=0).learn(n)``."""
+
+    name = NAME
+    Config = Config
+    Stack = AdVILStack

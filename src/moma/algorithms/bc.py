@@ -47,7 +47,7 @@ class Config:
     progress: bool = field(True, "draw a progress bar")
 
 
-class BC:
+class BCStack:
     """S stacked behavioural-cloning learners (one per seed) on one dataset."""
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
@@ -127,21 +127,22 @@ class BC:
         self.random.load_state_dict(state["random"])
 
 
-LEARNER = BC
 
 
-def train(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> BC:
+def train_stacked(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> BCStack:
     """Train len(seeds) BC learners stacked in this process; ``learner.policy(k)`` is seed k's."""
-    learner = BC(cfg, data, seeds)
+    learner = BCStack(cfg, data, seeds)
     O.fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=NAME)
     return learner
 
 
-def train_run(spec, ctx) -> dict[str, float]:
-    """The experiment runner's entry point (``moma.experiments``): one seed, ``spec.seed``."""
-    cfg = ctx.config(Config())
-    return O.run_with_context(BC, cfg, spec, ctx)
+#: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.
+STACK = BCStack
 
 
-def register_cli(subparsers) -> None:
-    O.add_offline_parser(subparsers, NAME, Config, __doc__.split("\n\n")[0], train_run)
+class BC(O.OfflineLearner):
+    """BC as a moma learner: ``BC(env, demos=..., config=BC.Config(...), seed=0).learn(n)``."""
+
+    name = NAME
+    Config = Config
+    Stack = BCStack

@@ -34,16 +34,11 @@ import torch
 from moma.algorithms.interactive import (
     Aggregate,
     InteractiveConfig,
+    InteractiveLearner,
     RoundData,
     action_representation,
     expert_representation,
-    finish_run,
     make_learner_policy,
-    register_algorithm_cli,
-    resolve_config,
-    resolve_expert,
-    run_rounds,
-    seed_all,
 )
 from moma.algorithms.moments import CRASH_MODES, FOREST_UNITS, ForestMoments, MomentMap, StateActionMoments
 from moma.errors import ConfigError
@@ -116,10 +111,6 @@ PRESETS = {"moma/Forest-v0": {"pi_steps": 2_000, "bc_scale": 5e-2, "f_hidden": (
                               "round_weighting": "states", "first_round": "bc", "first_round_steps": 5_000}}
 
 
-def config_for(env_id: str, **overrides) -> Config:
-    """The paper's config for ``env_id`` (its preset applied), then ``overrides``."""
-    return resolve_config(Config, env_id, PRESETS, overrides)
-
 
 def make_moments(cfg: Config, env_id: str, obs_dim: int, act_dim: int) -> MomentMap:
     kind = cfg.moments if cfg.moments != "auto" else ("forest" if env_id == "moma/Forest-v0" else "state-action")
@@ -132,7 +123,7 @@ def make_moments(cfg: Config, env_id: str, obs_dim: int, act_dim: int) -> Moment
     raise ConfigError(f"daequil: moments must be auto, state-action or forest, got {cfg.moments!r}")
 
 
-class DAeQuIL:
+class DAeQuILCore:
     """DAeQuIL's two players; ``update(aggregate, round)`` fits f_round, then steps the policy.
 
     ``moments``: a moment map (``moma.algorithms.moments``); default from the config.
@@ -306,26 +297,18 @@ class DAeQuIL:
             self.discriminators[int(r)] = f
 
 
-def train(env_id: str, cfg: Config | None = None, seed: int = 0, expert=None, moments: MomentMap | None = None,
-          ctx=None, progress: bool = True, log=print):
-    """Run DAeQuIL on ``env_id``; returns ``RoundsResult`` (policy, J per round, the aggregate,
-    the trainer with its discriminators). ``moments``: a moment map (default from the config)."""
-    from moma.algorithms.interactive import as_interactive_expert
+class DAeQuIL(InteractiveLearner):
+    """DAeQuIL as a moma learner: ``DAeQuIL(env, expert=..., config=DAeQuIL.Config(...), seed=0).learn(rounds)``.
 
-    cfg = cfg or config_for(env_id)
-    seed_all(seed)
-    labeler = resolve_expert(cfg.expert, env_id) if expert is None else as_interactive_expert(expert, env_id)
-    return run_rounds(lambda first: DAeQuIL(cfg, env_id, first, seed, moments), cfg, env_id, labeler, seed, ctx=ctx,
-                      progress=progress, log=log)
+    ``moments``: a moment map m(s, a) (``moma.algorithms.moments``); default from the config."""
 
+    name = "daequil"
+    Config = Config
+    presets = PRESETS
 
-def train_run(spec, ctx) -> dict[str, float]:
-    """The experiment runner's entry point (``moma.experiments``): J after every round."""
-    torch.set_num_threads(ctx.num_threads or 1)
-    cfg = ctx.config(config_for(spec.env))
-    result = train(spec.env, cfg, seed=spec.seed, ctx=ctx, progress=False, log=ctx.log.info)
-    return finish_run(result, ctx)
+    def __init__(self, env, *, demos=None, expert=None, config=None, seed: int = 0, moments: MomentMap | None = None):
+        self.moments = moments
+        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
 
-
-def register_cli(subparsers) -> None:
-    register_algorithm_cli(subparsers, "daequil", Config, "DAeQuIL: DAgger with on-policy Q moments, a discriminator per round and an FTRL policy step (supplementary B.3; Tables 12 and 14).", PRESETS)
+    def make_core(self, first: RoundData) -> DAeQuILCore:
+        return DAeQuILCore(self.config, self.env_id, first, self.seed, self.moments)

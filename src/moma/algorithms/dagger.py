@@ -27,14 +27,9 @@ import torch
 from moma.algorithms.interactive import (
     Aggregate,
     InteractiveConfig,
+    InteractiveLearner,
     RoundData,
-    finish_run,
     make_learner_policy,
-    register_algorithm_cli,
-    resolve_config,
-    resolve_expert,
-    run_rounds,
-    seed_all,
 )
 from moma.errors import ConfigError
 from moma.game.onq import bc_cross_entropy, bc_mse
@@ -63,12 +58,8 @@ class Config(InteractiveConfig):
 PRESETS = {"moma/Forest-v0": {"steps": 5_000}}
 
 
-def config_for(env_id: str, **overrides) -> Config:
-    """The paper's config for ``env_id`` (its preset applied), then ``overrides``."""
-    return resolve_config(Config, env_id, PRESETS, overrides)
 
-
-class DAgger:
+class DAggerCore:
     """The supervised learner of DAgger: ``update(aggregate, round)`` retrains on every round."""
 
     def __init__(self, cfg: Config, env_id: str, first: RoundData, seed: int = 0):
@@ -127,27 +118,12 @@ class DAgger:
         self.steps_done = int(state["steps_done"])
 
 
-def train(env_id: str, cfg: Config | None = None, seed: int = 0, expert=None, ctx=None, progress: bool = True, log=print):
-    """Run DAgger on ``env_id``; returns ``RoundsResult`` (policy, J per round, the aggregate).
+class DAgger(InteractiveLearner):
+    """DAgger as a moma learner: ``DAgger(env, expert=..., config=DAgger.Config(...), seed=0).learn(rounds)``."""
 
-    expert: an ``InteractiveExpert`` or anything ``as_interactive_expert`` takes (default: the
-    config's ``expert``)."""
-    from moma.algorithms.interactive import as_interactive_expert
+    name = "dagger"
+    Config = Config
+    presets = PRESETS
 
-    cfg = cfg or config_for(env_id)
-    seed_all(seed)
-    labeler = resolve_expert(cfg.expert, env_id) if expert is None else as_interactive_expert(expert, env_id)
-    return run_rounds(lambda first: DAgger(cfg, env_id, first, seed), cfg, env_id, labeler, seed, ctx=ctx,
-                      progress=progress, log=log)
-
-
-def train_run(spec, ctx) -> dict[str, float]:
-    """The experiment runner's entry point (``moma.experiments``): J after every round."""
-    torch.set_num_threads(ctx.num_threads or 1)
-    cfg = ctx.config(config_for(spec.env))
-    result = train(spec.env, cfg, seed=spec.seed, ctx=ctx, progress=False, log=ctx.log.info)
-    return finish_run(result, ctx)
-
-
-def register_cli(subparsers) -> None:
-    register_algorithm_cli(subparsers, "dagger", Config, "DAgger: roll out, ask the expert, aggregate, retrain (Ross et al. 2011; Tables 13 and 15).", PRESETS)
+    def make_core(self, first: RoundData) -> DAggerCore:
+        return DAggerCore(self.config, self.env_id, first, self.seed)

@@ -25,7 +25,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from moma.algorithms.online import add_common_cli, load_expert_dataset, make_sb3_vec_env, run_cli, run_learner
+from moma.algorithms.online import OnlineLearner, make_sb3_vec_env
 from moma.errors import ConfigError
 from moma.game.online import gail_discriminator_loss, gail_reward
 from moma.nets import mlp
@@ -182,39 +182,28 @@ class GAILState:
         self.gen.set_state(state["gen"])
 
 
-def build(spec, cfg: Config):
-    """(PPO on the reward-wrapped vector env, GAILState)."""
-    from stable_baselines3 import PPO
+class GAIL(OnlineLearner):
+    """GAIL as a moma learner: ``GAIL(env, demos=..., config=GAIL.Config(...), seed=0).learn(n)``."""
 
-    from moma.envs import env_spaces
+    name = NAME
+    Config = Config
 
-    obs_space, act_space = env_spaces(spec.env)
-    dataset = load_expert_dataset(spec, cfg, obs_space, act_space)
-    gail = GAILState(cfg, dataset, obs_space, act_space, spec.seed)
-    venv = GAILRewardWrapper(make_sb3_vec_env(spec.env, cfg.n_envs), gail.disc)
-    gail.wrapper = venv
-    hidden = cfg.discrete_hidden if isinstance(act_space, gym.spaces.Discrete) else cfg.hidden
-    model = PPO(
-        "MlpPolicy", venv, n_steps=cfg.n_steps, learning_rate=cfg.learning_rate, batch_size=cfg.batch_size,
-        n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
-        policy_kwargs=dict(net_arch=list(hidden)), seed=spec.seed, device="cpu", verbose=0,
-    )
-    return model, gail
+    def build(self):
+        """PPO on the reward-wrapped vector env, and the discriminator (``GAILState``)."""
+        from stable_baselines3 import PPO
 
+        cfg = self.config
+        check_config(cfg)
+        gail = GAILState(cfg, self.demos, self.observation_space, self.action_space, self.seed)
+        venv = GAILRewardWrapper(make_sb3_vec_env(self.env_id, cfg.n_envs), gail.disc)
+        gail.wrapper = venv
+        hidden = cfg.discrete_hidden if isinstance(self.action_space, gym.spaces.Discrete) else cfg.hidden
+        model = PPO(
+            "MlpPolicy", venv, n_steps=cfg.n_steps, learning_rate=cfg.learning_rate, batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
+            policy_kwargs=dict(net_arch=list(hidden)), seed=self.seed, device="cpu", verbose=0,
+        )
+        return model, gail
 
-def train_run(spec, ctx) -> dict[str, float]:
-    """The trainer contract of ``moma.experiments``: GAIL for ``total_timesteps`` env steps."""
-    cfg = ctx.config(Config())
-    check_config(cfg)
-    model, gail = build(spec, cfg)
-    return run_learner(model, spec, cfg, ctx, extra_state=gail.state_dict, load_extra=gail.load_state_dict,
-                       callbacks=[DiscriminatorCallback(gail)], log_interval=1)
-
-
-def register_cli(subparsers) -> None:
-    p = subparsers.add_parser(
-        NAME, help="GAIL (discriminator reward -log(1 - D)) on SB3's PPO",
-        description="GAIL: PPO on an env whose reward is -log(1 - D(s, a)), D trained against the expert's pairs.",
-    )
-    add_common_cli(p, NAME, Config.total_timesteps)
-    p.set_defaults(func=lambda args: run_cli(args, NAME, {}))
+    def sb3_callbacks(self):
+        return [DiscriminatorCallback(self.extra)]

@@ -30,10 +30,8 @@ import numpy as np
 import torch
 
 from moma.errors import ConfigError, DataError
+from moma.training.learner import Learner
 
-#: Environment seeds of the rounds' rollouts: far from the evaluation seeds (1e6 + k) and from the
-#: demonstration seeds (0, 1, ...), so a learner is never scored on the episodes it trained on.
-ROLLOUT_SEED_STRIDE = 10_000_000
 
 
 # -- the interactive expert ----------------------------------------------------------------------
@@ -379,94 +377,11 @@ class InteractiveConfig:
         need(self.demo_labels in DEMO_LABELS, "demo_labels", " or ".join(DEMO_LABELS))
 
 
-def resolve_config(config_cls: type, env_id: str, presets: dict[str, dict], overrides: dict | None = None):
-    """``config_cls``'s paper defaults with the environment's preset, then ``overrides``."""
-    cfg = dataclasses.replace(config_cls(), **presets.get(env_id, {}))
-    return dataclasses.replace(cfg, **(overrides or {}))
+# -- the learner: moma's calling convention for the interactive family ---------------------------------
 
-
-def add_config_arguments(parser: argparse.ArgumentParser, config_cls: type, skip: tuple[str, ...] = ()) -> None:
-    """One ``--field-name`` option per Config field; help from the field's ``metadata["help"]``."""
-    hints = typing.get_type_hints(config_cls)
-    for f in dataclasses.fields(config_cls):
-        if f.name in skip:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        help_text = f.metadata.get("help", "") + " (default: the paper's, or the environment's preset)"
-        hint = hints[f.name]
-        origin = typing.get_origin(hint)
-        if hint is bool:
-            parser.add_argument(flag, type=_parse_bool, metavar="BOOL", default=None, help=help_text)
-        elif origin is tuple:
-            parser.add_argument(flag, type=int, nargs="+", default=None, metavar="N", help=help_text)
-        else:
-            args = [a for a in typing.get_args(hint) if a is not type(None)]
-            kind = args[0] if args else hint
-            parser.add_argument(flag, type=kind if kind in (int, float, str) else str, default=None, help=help_text)
-
-
-def overrides_from_args(args: argparse.Namespace, config_cls: type) -> dict:
-    out = {}
-    for f in dataclasses.fields(config_cls):
-        value = getattr(args, f.name, None)
-        if value is not None:
-            out[f.name] = list(value) if isinstance(value, (list, tuple)) else value
-    return out
-
-
-def _parse_bool(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-
-
-def register_algorithm_cli(subparsers, name: str, config_cls: type, description: str, presets: dict | None = None) -> None:
-    """``moma train NAME --env ENV --expert E --rounds R --trajs-per-round N --seed S --out DIR``."""
-    p = subparsers.add_parser(name, help=description.split(".")[0], description=description)
-    p.add_argument("--env", required=True, help="environment id, e.g. moma/LunarLanderTruncated-v3 or moma/Forest-v0")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run (default 0)")
-    p.add_argument("--out", default=None, help=f"store folder for the run (default: runs/{name})")
-    add_config_arguments(p, config_cls)
-    p.set_defaults(func=lambda args: _cli_run(args, name, config_cls, presets or {}))
-
-
-def _cli_run(args: argparse.Namespace, name: str, config_cls: type, presets: dict) -> int:
-    from moma.console import console
-    from moma.experiments import RunSpec, run_sweep
-
-    overrides = overrides_from_args(args, config_cls)
-    resolve_config(config_cls, args.env, presets, overrides)  # a bad value fails here, in one line
-    spec = RunSpec(name, args.env, seed=args.seed, overrides=overrides)
-    out = Path(args.out or f"runs/{name}")
-    summary = run_sweep([spec], out, "inprocess", progress=False, print_plan=False)
-    run_dir = out / "runs" / spec.run_id
-    if summary.failed:
-        error = (run_dir / "error.txt")
-        detail = error.read_text().strip().splitlines()[-1] if error.exists() else "see the run's log.txt"
-        raise ConfigError(f"{name} run failed: {detail} ({run_dir})")
-    import json
-
-    evals_path = run_dir / "evals.jsonl"
-    if evals_path.exists():
-        from rich.table import Table
-
-        table = Table(title=f"{name} on {args.env}, seed {args.seed}")
-        for col in ("round", "J mean", "std. error", "episodes"):
-            table.add_column(col)
-        for line in evals_path.read_text().splitlines():
-            p = json.loads(line)
-            table.add_row(str(p["step"]), f"{p['mean']:.1f}", f"{p['se']:.1f}", str(p["n"]))
-        console.print(table)
-    console.print(f"run folder: {run_dir} (policy: {run_dir / 'policy.zip'}, load with moma.policies.load_policy)")
-    return 0
-
-
-# -- the round loop ----------------------------------------------------------------------------------
-
-class RoundTrainer(Protocol):
-    """What an interactive algorithm provides to ``run_rounds``."""
+class RoundUpdater(Protocol):
+    """What an interactive algorithm's core provides to ``InteractiveLearner``: its policy, and an
+    update on the aggregate after each round."""
 
     policy: Any
 
@@ -477,99 +392,105 @@ class RoundTrainer(Protocol):
     def load_state_dict(self, state: dict) -> None: ...
 
 
-@dataclass
-class RoundsResult:
-    policy: Any
-    evals: list[dict] = field(default_factory=list)  # per round: {"round", "mean", "se", "returns"}
-    aggregate: Aggregate | None = None
-    trainer: Any = None
+class InteractiveLearner(Learner):
+    """A learner that asks an expert: ``learn(n)`` plays n rounds, each collect, aggregate, update.
 
+    Round 0 rolls out the expert (its rollouts are the demonstrations); round i > 0 rolls out the
+    current policy (mixed step by step with the expert with probability beta ** i), asks the
+    expert to label the visited states and adds them to the aggregate, then the core updates the
+    policy on it (``make_core(first_round)`` builds the core once round 0 is in: the policy's
+    observation normaliser comes from it). The points are the ends of rounds, with the round's
+    metrics; ``moma.training.train`` evaluates and checkpoints after every round.
 
-def run_rounds(
-    make_trainer: Callable[[RoundData], RoundTrainer],
-    cfg: Any,
-    env_id: str,
-    expert: InteractiveExpert,
-    seed: int,
-    ctx: Any = None,
-    progress: bool = True,
-    log: Callable[[str], None] | None = print,
-) -> RoundsResult:
-    """The interactive loop: rounds 0 .. cfg.rounds - 1, each collect, aggregate, update, evaluate.
-
-    cfg needs ``rounds``, ``trajs_per_round``, ``beta``, ``max_samples``, ``eval_episodes``.
-    ``make_trainer(round0)`` builds the algorithm once round 0 (the expert's rollouts) is in (the
-    policy's observation normaliser comes from it). With a ``RunContext`` the loop logs to its
-    logger, records J after every round (``record_eval(step=round)``), checkpoints after every
-    round and resumes from the last checkpoint.
+    expert: anything ``as_interactive_expert`` takes; default: the config's ``expert``.
     """
-    from moma.console import progress_bar
-    from moma.evaluation import evaluate
 
-    rng = np.random.default_rng([seed, 6])  # the expert's labels and the beta mixture
-    state = ctx.load_checkpoint() if ctx is not None else None
-    aggregate = Aggregate(cfg.max_samples)
-    trainer = None
-    evals: list[dict] = []
-    start = 0
-    if state is not None:
-        aggregate = Aggregate.from_state_dict(state["aggregate"])
-        trainer = make_trainer(aggregate.rounds[0])
-        trainer.load_state_dict(state["trainer"])
-        rng.bit_generator.state = state["rng"]
+    unit = "rounds"
+    needs = ("expert",)
+
+    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
+        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
+        self.labeler = resolve_expert(self.config.expert, self.env_id) if expert is None else as_interactive_expert(expert, self.env_id)
+        self.rng = np.random.default_rng([self.seed, 6])  # the expert's labels and the beta mixture
+        self.aggregate = Aggregate(self.config.max_samples)
+        self.core: RoundUpdater | None = None
+        self._round = 0
+        self._returns: list[float] = []  # J after each round, as evaluated by moma.training.train
+
+    def make_core(self, first: RoundData) -> RoundUpdater:
+        raise NotImplementedError
+
+    @property
+    def step(self) -> int:
+        return self._round
+
+    def _learn(self, n: int, callbacks, progress: bool) -> None:
+        from moma.console import progress_bar
+        from moma.seeding import rollout_seed
+
+        cfg = self.config
+        end = self._round + n
+        with progress_bar(f"{self.name} {self.env_id}: rounds", end, enabled=progress) as advance:
+            advance(self._round)
+            while self._round < end:
+                r = self._round
+                t0 = time.time()
+                beta = 1.0 if r == 0 else (cfg.beta**r if cfg.beta > 0 else 0.0)
+                data = collect_round(None if self.core is None else self.core.policy, self.labeler, self.env_id,
+                                     cfg.trajs_per_round, r, seed=rollout_seed(self.seed, r), beta=beta, rng=self.rng)
+                if r == 0:
+                    data = label_first_round(data, cfg.demo_labels, self.env_id)
+                if self.core is None:
+                    self.core = self.make_core(data)
+                    data.learner_actions = np.asarray(self.core.policy.act(data.obs)).reshape(data.expert_actions.shape)
+                self.aggregate.add(data)
+                t1 = time.time()
+                metrics = self.core.update(self.aggregate, r)
+                row = {**metrics, "rollout_return": float(np.mean(data.returns)), "round_samples": float(len(data)),
+                       "aggregate_samples": float(self.aggregate.n_samples), "beta": float(beta),
+                       "time_rollout_s": t1 - t0, "time_update_s": time.time() - t1}
+                self._round += 1
+                advance(1)
+                if callbacks.on_point(self, r, row):
+                    break
+
+    def schedule(self):
+        from moma.training.driver import Schedule
+
+        c = self.config
+        return Schedule(total=c.rounds, eval_every=1, eval_episodes=c.eval_episodes, checkpoint_every=1, at_start=True)
+
+    @property
+    def policy(self):
+        if self.core is None:
+            raise ConfigError(f"{self.name}: no policy before the first round; call learn(1) first")
+        return self.core.policy
+
+    def on_evaluated(self, point: dict) -> None:
+        self._returns.append(float(point["mean"]))
+
+    def final_metrics(self) -> dict[str, float]:
+        later = self._returns[1:] or self._returns[-1:]
+        out = {"rounds": float(self._round)}
+        if later:
+            out["mean_return_after_round0"] = float(np.mean(later))
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"round": self._round, "aggregate": self.aggregate.state_dict(),
+                "core": None if self.core is None else self.core.state_dict(),
+                "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "returns": list(self._returns)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.aggregate = Aggregate.from_state_dict(state["aggregate"])
+        self._round = int(state["round"])
+        self.core = None
+        if state["core"] is not None:
+            self.core = self.make_core(self.aggregate.rounds[0])
+            self.core.load_state_dict(state["core"])
+        self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
-        evals, start = list(state["evals"]), int(state["round"])
-        if log:
-            log(f"resumed after round {start - 1}")
-    with progress_bar(f"{env_id}: rounds", cfg.rounds, enabled=progress) as advance:
-        advance(start)
-        for r in range(start, cfg.rounds):
-            t0 = time.time()
-            beta = 1.0 if r == 0 else (cfg.beta**r if cfg.beta > 0 else 0.0)
-            data = collect_round(None if trainer is None else trainer.policy, expert, env_id, cfg.trajs_per_round,
-                                 r, seed=ROLLOUT_SEED_STRIDE * (seed + 1) + 10_000 * r, beta=beta, rng=rng)
-            if r == 0:
-                data = label_first_round(data, getattr(cfg, "demo_labels", "actions"), env_id)
-            if trainer is None:
-                trainer = make_trainer(data)
-                data.learner_actions = np.asarray(trainer.policy.act(data.obs)).reshape(data.expert_actions.shape)
-            aggregate.add(data)
-            t1 = time.time()
-            metrics = trainer.update(aggregate, r)
-            t2 = time.time()
-            result = evaluate(trainer.policy, env_id, n_episodes=cfg.eval_episodes)
-            point = {"round": r, "mean": result.mean, "se": result.stderr, "returns": list(result.returns)}
-            evals.append(point)
-            row = {**metrics, "rollout_return": float(np.mean(data.returns)), "round_samples": float(len(data)),
-                   "aggregate_samples": float(aggregate.n_samples), "beta": float(beta),
-                   "time_rollout_s": t1 - t0, "time_update_s": t2 - t1, "time_eval_s": time.time() - t2}
-            if ctx is not None:
-                ctx.logger.log(r, row)
-                ctx.record_eval(r, result.returns)
-                ctx.save_checkpoint({"round": r + 1, "aggregate": aggregate.state_dict(), "trainer": trainer.state_dict(),
-                                     "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "evals": evals})
-            if log:
-                log(f"round {r}: J = {result.mean:.1f} +- {result.stderr:.1f} (rollouts {np.mean(data.returns):.1f}, "
-                    f"{aggregate.n_samples} samples, update {t2 - t1:.1f} s)")
-            advance(1)
-    return RoundsResult(policy=trainer.policy, evals=evals, aggregate=aggregate, trainer=trainer)
-
-
-def finish_run(result: RoundsResult, ctx: Any) -> dict[str, float]:
-    """Save the final policy (``policy.zip``, a ``MomaPolicy``; ``ctx.save_policy`` gets its state)
-    and return the final metrics. On the forest, also ``forest.png``: the demonstrations and one
-    rollout of the final policy (Figure 4's panels for this run)."""
-    policy = result.policy
-    policy.save(ctx.run_dir / "policy.zip")
-    ctx.save_policy({"config": policy.config(), "state_dict": policy.state_dict()})
-    if ctx.spec.env == "moma/Forest-v0":
-        from moma.algorithms.interactive_demo import forest_figure
-
-        forest_figure({ctx.spec.algorithm: policy}, ctx.run_dir / "forest.png", seed=ctx.spec.seed)
-    last = result.evals[-1]
-    later = [e["mean"] for e in result.evals[1:]] or [last["mean"]]
-    return {"final_return": float(last["mean"]), "final_return_se": float(last["se"]),
-            "mean_return_after_round0": float(np.mean(later)), "rounds": float(len(result.evals))}
+        self._returns = [float(v) for v in state.get("returns", [])]
 
 
 def make_learner_policy(cfg: Any, env_id: str, first: RoundData):
@@ -608,12 +529,6 @@ def expert_representation(policy, actions: np.ndarray | torch.Tensor) -> torch.T
     return actions.float().reshape(len(actions), -1)
 
 
-def seed_all(seed: int) -> None:
-    from moma.seeding import seed_everything
-
-    seed_everything(seed)
-
-
 def mean_se(values) -> tuple[float, float]:
     v = np.asarray(values, dtype=np.float64)
     return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0)
@@ -623,11 +538,10 @@ __all__ = [
     "Aggregate",
     "ExpertLabeler",
     "InteractiveExpert",
+    "InteractiveLearner",
     "RoundData",
-    "RoundTrainer",
-    "RoundsResult",
+    "RoundUpdater",
     "as_interactive_expert",
     "collect_round",
     "resolve_expert",
-    "run_rounds",
 ]

@@ -29,22 +29,17 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
 import torch
 
+from moma.config import field  # noqa: F401  (the offline Configs' field)
 from moma.data import ActionScaler, Dataset, Normalizer, load_demos
 from moma.errors import ConfigError
+from moma.training.learner import CallbackList, Learner
 
 log = logging.getLogger(__name__)
-
-
-def field(default: Any, help: str, **kwargs: Any) -> Any:
-    """A Config field whose ``help`` becomes its CLI help (``moma train ALGO --help``)."""
-    if isinstance(default, (list, dict, set)):
-        raise TypeError("use tuples for sequence defaults")
-    return dataclasses.field(default=default, metadata={"help": help, **kwargs})
 
 
 # -- data ----------------------------------------------------------------------------------------
@@ -385,7 +380,9 @@ class StackedRandomness:
 
     def __init__(self, seeds: Sequence[int], offset: int = 7919):
         # A different stream from the weights' initialisation (seed + offset).
-        self.generators = [generator(int(s) * 1_000_003 + offset) for s in seeds]
+        from moma.seeding import minibatch_seed
+
+        self.generators = [generator(minibatch_seed(s, offset)) for s in seeds]
 
     def draw(self, chunk: int, n: int, batch_size: int, extra: Callable | None = None) -> dict[str, torch.Tensor]:
         per: list[dict[str, torch.Tensor]] = []
@@ -409,168 +406,111 @@ def gather(table: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return table.index_select(0, idx.reshape(-1)).view(*idx.shape, *table.shape[1:])
 
 
-# -- running through the experiment runner or the CLI --------------------------------------------
+# -- the learner: moma's calling convention for the offline family ---------------------------------
 
 
-def evaluate_policy(policy: Any, env_id: str, n_episodes: int, seed: int) -> list[float]:
-    from moma.evaluation import evaluate
+class OfflineLearner(Learner):
+    """A learner from demonstrations alone, one network of ``Stack`` (the algorithm's stacked core).
 
-    return list(evaluate(policy, env_id, n_episodes=n_episodes, seed=seed).returns)
-
-
-def run_with_context(
-    learner_factory: Callable[[Any, OfflineData, list[int]], Any],
-    cfg: Any,
-    spec: Any,
-    ctx: Any,
-) -> dict[str, float]:
-    """The body of every offline ``train_run(spec, ctx)``: one network, seed ``spec.seed``.
-
-    Logs the chunk-mean metrics, evaluates every ``cfg.eval_every`` updates (and at the end)
-    with ``cfg.eval_episodes`` episodes, checkpoints every ``cfg.checkpoint_every`` updates and
-    resumes from the last checkpoint. With a collapse detector (AdVIL's ``early_stop``) the run
-    stops when it fires and the saved policy is the detector's choice.
+    ``learn(n)`` makes n gradient updates. Minibatches are drawn a chunk of ``log_every`` updates
+    at a time; a call that ends inside a chunk keeps the rest of it for the next call, so any
+    split of the updates into ``learn`` calls gives the numbers of one call. The points (see
+    ``moma.training.learner``) are the chunk ends, with the chunk's mean metrics. With a collapse
+    detector (AdVIL's ``early_stop``) the learner stops when it fires and its policy becomes the
+    detector's choice.
     """
-    from moma.seeding import seed_everything
 
-    seed_everything(spec.seed)
-    data = load_data(spec.data, spec.env, spec.n_trajectories, trusted=spec.trusted,
-                     normalize_obs=cfg.normalize_obs, normalize_eps=cfg.normalize_eps)
-    learner = learner_factory(cfg, data, [spec.seed])
-    state = ctx.load_checkpoint()
-    start = 0
-    detector = learner.make_detector() if hasattr(learner, "make_detector") else None
-    if state is not None:
-        learner.load_state_dict(state["learner"])
-        start = int(state["step"])
-        if detector is not None and state.get("detector") is not None:
-            detector.load_state_dict(state["detector"])
-        ctx.log.info("resumed at step %d", start)
-    eval_seed = int(getattr(cfg, "eval_seed", 1_000_000))
-    final: dict[str, float] = {}
+    unit = "updates"
+    needs = ("demos",)
+    Stack: ClassVar[type]
 
-    def on_chunk(step: int, means: dict[str, np.ndarray]) -> bool:
-        ctx.logger.log(step, {k: float(v[0]) for k, v in means.items()})
-        final.update({k: float(v[0]) for k, v in means.items()})
-        stop = False
-        if detector is not None:
-            detector.update(step, float(means[detector.key][0]), snapshot=lambda: learner.policy_state(0))
-            if cfg.early_stop and detector.collapsed:
-                ctx.log.info("collapse detected at step %d (onset %s); stopping", step, detector.onset)
-                stop = True
-        if cfg.eval_every and step % cfg.eval_every == 0 and step < cfg.steps and not stop:
-            ctx.record_eval(step, evaluate_policy(learner.policy(0), spec.env, cfg.eval_episodes, eval_seed))
-        if cfg.checkpoint_every and step % cfg.checkpoint_every == 0 and step < cfg.steps:
-            ctx.save_checkpoint({"learner": learner.state_dict(), "step": step,
-                                 "detector": None if detector is None else detector.state_dict()})
-        return stop
+    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
+        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
+        cfg = self.config
+        self.data = prepare_data(self.demos, self.env_id, normalize_obs=cfg.normalize_obs, normalize_eps=cfg.normalize_eps)
+        self.core = self.Stack(cfg, self.data, [self.seed])
+        self.detector = self.core.make_detector() if hasattr(self.core, "make_detector") else None
+        self._step = 0
+        self._pending: list | None = None  # [chunk of draws, next index]
+        self._sums: dict[str, torch.Tensor] = {}
+        self.last_metrics: dict[str, float] = {}
+        self.choice: str = "last"
 
-    step, seconds = fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, start_step=start,
-                        progress=getattr(cfg, "progress", True), description=f"{spec.algorithm} {spec.env}")
-    chosen = "last"
-    choice = detector.choice() if (detector is not None and cfg.early_stop) else None
-    if choice is not None:
-        learner.load_policy_state(0, choice[1])
-        chosen = f"step {choice[0]} (the collapse detector's choice; onset at {detector.onset})"
-    policy = learner.policy(0)
-    policy.meta.update({"algorithm": spec.algorithm, "steps": step, "checkpoint": chosen, "seed": spec.seed})
-    ctx.record_eval(step, evaluate_policy(policy, spec.env, cfg.eval_episodes, eval_seed))
-    saved = policy.save(ctx.run_dir / "policy.zip")
-    ctx.save_policy({"moma_policy": str(saved), "state": learner.policy_state(0)})
-    ctx.log.info("trained %d updates in %.1f s; policy %s (%s)", step - start, seconds, saved, chosen)
-    return {**final, "steps": float(step), "updates_per_s": (step - start) / max(seconds, 1e-9)}
+    @property
+    def step(self) -> int:
+        return self._step
 
+    def _learn(self, n: int, callbacks: CallbackList, progress: bool) -> None:
+        from moma.console import progress_bar
 
-# -- the command line: moma train bc|advil|valuedice ------------------------------------------------
+        chunk = int(self.config.log_every)
+        end = self._step + n
+        with progress_bar(f"{self.name} {self.env_id}", total=end, enabled=progress) as advance:
+            advance(self._step)
+            while self._step < end:
+                if self._pending is None:
+                    self._pending = [self.core.draw_chunk(chunk), 0]
+                batches, pos = self._pending
+                take = min(chunk - pos, end - self._step)
+                for t in range(pos, pos + take):
+                    metrics = self.core.update(self._step, {k: v[t] for k, v in batches.items()})
+                    for key, value in metrics.items():
+                        self._sums[key] = value if key not in self._sums else self._sums[key] + value
+                    self._step += 1
+                advance(take)
+                if pos + take < chunk:
+                    self._pending[1] = pos + take
+                    continue
+                self._pending = None
+                means = {k: float((v / chunk).numpy().astype(np.float64)[0]) for k, v in self._sums.items()}
+                self._sums = {}
+                self.last_metrics = means
+                collapsed = self._watch(means)
+                if callbacks.on_point(self, self._step, means) or collapsed:
+                    if collapsed:
+                        self._take_choice()
+                    break
 
+    def _watch(self, means: dict[str, float]) -> bool:
+        """Feed the collapse detector; True when it fires and ``early_stop`` asks to stop."""
+        if self.detector is None:
+            return False
+        self.detector.update(self._step, means[self.detector.key], snapshot=lambda: self.core.policy_state(0))
+        if getattr(self.config, "early_stop", False) and self.detector.collapsed:
+            log.info("collapse detected at step %d (onset %s); stopping", self._step, self.detector.onset)
+            self.stopped = True
+        return self.stopped
 
-def add_offline_parser(subparsers, name: str, config_cls: type, summary: str, train_run: Callable) -> None:
-    """``moma train NAME``: the common options, then one ``--field`` per Config field (its help)."""
-    import argparse
+    def _take_choice(self) -> None:
+        choice = self.detector.choice()
+        if choice is not None:
+            self.core.load_policy_state(0, choice[1])
+            self.choice = f"step {choice[0]} (the collapse detector's choice; onset at {self.detector.onset})"
 
-    p = subparsers.add_parser(name, help=summary.strip().split("\n")[0], description=summary,
-                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--env", required=True, help="environment id, e.g. HalfCheetahBulletEnv-v0")
-    p.add_argument("--demos", required=True, type=Path, help="demonstrations file (moma's .npz, or the paper's with --trusted)")
-    p.add_argument("--trusted", action="store_true", help="allow pickle-based demo files (the paper's demos.npz); only for files you trust")
-    p.add_argument("--n-trajs", type=int, default=None, help="use the first K trajectories (default: all)")
-    p.add_argument("--seed", type=int, default=0, help="seed of all randomness")
-    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/NAME/ENV-nK-sS)")
-    p.add_argument("--resume", action="store_true", help="continue from the run folder's checkpoint")
-    for f in dataclasses.fields(config_cls):
-        flag = "--" + f.name.replace("_", "-")
-        help_text = f.metadata.get("help", "")
-        if f.type in (bool, "bool"):
-            p.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=f.default, help=help_text)
-        elif isinstance(f.default, tuple):
-            p.add_argument(flag, dest=f.name, default=f.default, help=help_text + " (comma-separated)",
-                           type=lambda text: tuple(int(x) for x in text.split(",") if x))
-        else:
-            p.add_argument(flag, dest=f.name, type=type(f.default), default=f.default, help=help_text)
+    @property
+    def policy(self):
+        policy = self.core.policy(0)
+        policy.meta.update({"algorithm": self.name, "steps": self._step, "checkpoint": self.choice, "seed": self.seed})
+        return policy
 
-    def run(args) -> int:
-        return run_cli(args, name, config_cls, train_run)
+    def schedule(self):
+        from moma.training.driver import Schedule
 
-    p.set_defaults(func=run)
+        c = self.config
+        return Schedule(total=c.steps, eval_every=c.eval_every, eval_episodes=c.eval_episodes, eval_seed=c.eval_seed,
+                        checkpoint_every=c.checkpoint_every)
 
+    def final_metrics(self) -> dict[str, float]:
+        return dict(self.last_metrics)
 
-def run_cli(args, name: str, config_cls: type, train_run: Callable) -> int:
-    """Run one training from parsed CLI arguments in a run folder, with the experiment runner's
-    context (metrics, checkpoints, evaluations), and print where the policy is."""
-    import json
+    def state_dict(self) -> dict[str, Any]:
+        return {"core": self.core.state_dict(), "step": self._step, "pending": self._pending, "sums": self._sums,
+                "last_metrics": self.last_metrics, "stopped": self.stopped, "choice": self.choice,
+                "detector": None if self.detector is None else self.detector.state_dict()}
 
-    from moma.console import console
-    from moma.experiments.context import RunContext, load_checkpoint_file
-    from moma.experiments.spec import RunSpec
-    from moma.logging import MetricsLogger
-
-    defaults = config_cls()
-    overrides = {}
-    for f in dataclasses.fields(config_cls):
-        value = getattr(args, f.name)
-        if value != getattr(defaults, f.name):
-            overrides[f.name] = list(value) if isinstance(value, tuple) else value
-    spec = RunSpec(name, args.env, seed=args.seed, data=str(args.demos), n_trajectories=args.n_trajs,
-                   overrides=overrides, trusted=args.trusted)
-    out = args.out or Path("runs") / name / f"{_slug(args.env)}-n{args.n_trajs or 'all'}-s{args.seed}"
-    out.mkdir(parents=True, exist_ok=True)
-    checkpoint = load_checkpoint_file(out / "checkpoint.pt") if args.resume else None
-    if args.resume and checkpoint is None:
-        console.print(f"[yellow]no checkpoint in {out}; starting from scratch[/yellow]")
-    logger = MetricsLogger(out, resume=checkpoint["logger"] if checkpoint else None, fresh=checkpoint is None)
-    if checkpoint is None:
-        (out / "evals.jsonl").unlink(missing_ok=True)
-    else:
-        from moma.logging import truncate_lines
-
-        truncate_lines(out / "evals.jsonl", int(checkpoint["evals"]))
-    run_log = logging.getLogger(f"moma.train.{name}")
-    ctx = RunContext(spec, out, logger, run_log, checkpoint)
-    # Config overrides must be plain JSON (tuples as lists); convert back before training.
-    cfg_fix = {f.name: tuple(v) for f in dataclasses.fields(config_cls)
-               for k, v in overrides.items() if k == f.name and isinstance(f.default, tuple)}
-    original_config = ctx.config
-
-    def config(defaults_obj):
-        resolved = original_config(defaults_obj)
-        return dataclasses.replace(resolved, **cfg_fix) if cfg_fix else resolved
-
-    ctx.config = config  # type: ignore[method-assign]
-    try:
-        result = train_run(spec, ctx)
-    finally:
-        logger.close()
-    (out / "checkpoint.pt").unlink(missing_ok=True)
-    evals = [json.loads(line) for line in (out / "evals.jsonl").read_text().splitlines() if line.strip()]
-    last = evals[-1] if evals else None
-    console.print(f"[bold]{name}[/bold] {args.env}: {result.get('steps', 0):.0f} updates, "
-                  f"{result.get('updates_per_s', 0):.0f} updates/s"
-                  + (f"; J = {last['mean']:.1f} +- {last['se']:.1f} over {last['n']} episodes" if last else ""))
-    console.print(f"policy: {out / 'policy.zip'}  (moma.policies.load_policy)   metrics: {out / 'metrics.csv'}")
-    return 0
-
-
-def _slug(text: str) -> str:
-    import re
-
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_")
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.core.load_state_dict(state["core"])
+        self._step, self._pending, self._sums = int(state["step"]), state["pending"], dict(state["sums"])
+        self.last_metrics, self.stopped, self.choice = dict(state["last_metrics"]), bool(state["stopped"]), state["choice"]
+        if self.detector is not None and state.get("detector") is not None:
+            self.detector.load_state_dict(state["detector"])

@@ -45,6 +45,8 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import get_device
 
 from moma.errors import ConfigError, DataError
+from moma.seeding import boundary_seed, restart_seed
+from moma.training.learner import Learner
 from moma.game.online import EXPERT_ROUND, adril_rewards, gaussian_kernel_rewards, sqil_rewards
 
 SAMPLINGS = ("standard", "balanced")
@@ -173,19 +175,6 @@ def expert_rows(dataset, action_space: gym.Space) -> ExpertRows:
         next_obs=tr.next_obs.astype(np.float32),
         dones=tr.terminated.astype(np.float32),
     )
-
-
-def load_expert_dataset(spec, cfg, observation_space: gym.Space, action_space: gym.Space):
-    """The spec's demonstrations, the first ``spec.n_trajectories`` (or ``cfg.n_trajectories``)."""
-    from moma.data import load_demos
-
-    if spec.data is None:
-        raise ConfigError(f"{spec.algorithm} needs demonstrations: give the spec's data (moma train {spec.algorithm} --demos FILE)")
-    ds = load_demos(spec.data, trusted=spec.trusted, env_id=spec.env)
-    k = spec.n_trajectories or cfg.n_trajectories
-    ds = ds.first(k)  # raises a DataError naming the file when it holds fewer
-    ds.check_spaces(observation_space, action_space)
-    return ds
 
 
 # -- the replay buffer ----------------------------------------------------------------------------
@@ -573,81 +562,34 @@ def load_model_state(model, state: dict[str, Any]) -> None:
 # -- the training loop ---------------------------------------------------------------------------
 
 
-def boundary_seed(seed: int, index: int) -> int:
-    """Seed of the training envs' reset at checkpoint ``index`` (0: the start of the run)."""
-    return int(seed) * 1_000_003 + 7919 * int(index)
+class PointCallback(BaseCallback):
+    """The SB3 side of ``OnlineLearner.learn``: a point at the start of every rollout (after SB3's
+    updates), progress at every step, and one metrics row per AdRIL round."""
 
-
-class OnlineCallback(BaseCallback):
-    """Evaluation and checkpoints every ``eval_freq`` environment steps, at the start of a
-    rollout (after SB3's updates), plus progress; ``extra_state``/``load_extra`` carry the
-    learner's own state (GAIL's discriminator) through checkpoints."""
-
-    def __init__(self, ctx, spec, cfg, eval_fn: Callable[[], list[float]], extra_state=None, load_extra=None, advance=None):
+    def __init__(self, learner: "OnlineLearner", callbacks, advance):
         super().__init__(verbose=0)
-        self.ctx, self.spec, self.cfg = ctx, spec, cfg
-        self.eval_fn, self.extra_state, self.load_extra = eval_fn, extra_state, load_extra
-        self.advance = advance or (lambda n=1: None)
-        self.next_eval = 0
-        self.index = 0  # checkpoints taken
-        self.last_eval_step = -1
-        self.restored_ep_info: list | None = None
-        self.t0 = time.time()
-        self.steps_at_start = 0
+        self.learner, self.callbacks, self.advance = learner, callbacks, advance
+        self.stop = False
         self._logged_round = 0
 
-    def state(self) -> dict[str, Any]:
-        return {"next_eval": self.next_eval, "index": self.index, "last_eval_step": self.last_eval_step}
-
-    def load(self, state: dict[str, Any]) -> None:
-        self.next_eval, self.index, self.last_eval_step = int(state["next_eval"]), int(state["index"]), int(state["last_eval_step"])
-
     def _on_training_start(self) -> None:
-        if self.restored_ep_info is not None:
-            self.model.ep_info_buffer.extend(self.restored_ep_info)
-        self.t0, self.steps_at_start = time.time(), self.model.num_timesteps
+        if self.learner._restored_ep_info is not None:
+            self.model.ep_info_buffer.extend(self.learner._restored_ep_info)
+            self.learner._restored_ep_info = None
         self._logged_round = getattr(getattr(self.model, "replay_buffer", None), "current_round", 0)
 
     def _on_rollout_start(self) -> None:
-        if self.model.num_timesteps >= self.next_eval:
-            self.evaluate(self.next_eval)
-            self.next_eval += self.cfg.eval_freq
-            self.checkpoint()
+        if self.callbacks.on_point(self.learner, self.model.num_timesteps, {}):
+            self.stop = True
 
     def _on_step(self) -> bool:
         self.advance(self.training_env.num_envs)
         buffer = getattr(self.model, "replay_buffer", None)
         if isinstance(buffer, ImitationReplayBuffer) and buffer.current_round != self._logged_round:
             self._logged_round = buffer.current_round  # one metrics row per round (AdRIL's relabels)
-            self.ctx.logger.log(self.model.num_timesteps, buffer.stats())
-        return True
-
-    def evaluate(self, nominal_step: int) -> dict[str, float]:
-        steps = self.model.num_timesteps
-        returns = self.eval_fn()
-        elapsed = time.time() - self.t0
-        sps = (steps - self.steps_at_start) / elapsed if elapsed > 0 else float("nan")
-        # The point goes at the nominal step (a multiple of eval_freq, shared by every seed);
-        # env_steps says where SB3's rollout boundary actually was (at most train_freq later).
-        point = self.ctx.record_eval(nominal_step, returns, env_steps=steps, steps_per_s=sps)
-        buffer = getattr(self.model, "replay_buffer", None)
-        if isinstance(buffer, ImitationReplayBuffer):
-            self.ctx.logger.log(steps, buffer.stats())
-        print(f"[{self.spec.algorithm} {self.spec.env} seed {self.spec.seed}] step {steps}: "
-              f"J = {point['mean']:.1f} +- {point['se']:.1f} ({len(returns)} episodes, {sps:.0f} env steps/s)", flush=True)
-        self.last_eval_step = steps
-        return point
-
-    def checkpoint(self) -> None:
-        """Save the whole state, then reset the training envs with the boundary's seed."""
-        self.index += 1
-        state = {
-            "model": model_state(self.model),
-            "callback": self.state(),
-            "extra": self.extra_state() if self.extra_state else None,
-        }
-        self.ctx.save_checkpoint(state)
-        reset_training_envs(self.model, boundary_seed(self.spec.seed, self.index))
+            if self.learner.logger is not None:
+                self.learner.logger.log(self.model.num_timesteps, buffer.stats())
+        return not self.stop
 
 
 class RestartCallback(BaseCallback):
@@ -677,11 +619,6 @@ class RestartCallback(BaseCallback):
             self.model.learning_starts = self.model.num_timesteps + self.warmup
 
 
-def restart_seed(seed: int, index: int) -> int:
-    """Seed of the training envs' reset at restart ``index`` (distinct from ``boundary_seed``'s)."""
-    return int(seed) * 1_000_003 + 104_729 * int(index) + 1
-
-
 def reset_training_envs(model, seed: int) -> None:
     env = model.get_env()
     env.seed(seed)
@@ -689,115 +626,107 @@ def reset_training_envs(model, seed: int) -> None:
     model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
 
 
-def run_learner(model, spec, cfg, ctx, *, extra_state=None, load_extra=None, callbacks=(), log_interval: int = 1, progress: bool | None = None) -> dict[str, float]:
-    """Train ``model`` (an SB3 algorithm) for ``cfg.total_timesteps`` env steps with evaluation
-    and checkpoints every ``cfg.eval_freq``; resume from the run's checkpoint when there is one.
-    ``callbacks``: the learner's own SB3 callbacks (GAIL's discriminator steps), run after ours.
-    Saves the final policy and returns the final metrics."""
-    from stable_baselines3.common.callbacks import CallbackList
-
-    from moma.console import progress_bar
-    from moma.evaluation import DEFAULT_EVAL_SEED, evaluate
-
-    model.set_logger(ctx.logger.sb3_logger())
-
-    def eval_fn() -> list[float]:
-        # The same seeded episodes at every point of the curve (and for every learner).
-        return list(evaluate(model, spec.env, n_episodes=cfg.eval_episodes, seed=DEFAULT_EVAL_SEED + spec.seed).returns)
-
-    if isinstance(cfg, OffPolicyConfig) and cfg.restart_every is not None:
-        callbacks = (*callbacks, RestartCallback(cfg.restart_every, model.learning_starts, spec.seed))
-    state = ctx.load_checkpoint()
-    show = sys.stdout.isatty() if progress is None else progress
-    with progress_bar(f"{spec.algorithm} {spec.env}", cfg.total_timesteps, enabled=show) as advance:
-        callback = OnlineCallback(ctx, spec, cfg, eval_fn, extra_state=extra_state, load_extra=load_extra, advance=advance)
-        if state is not None:
-            load_model_state(model, state["model"])
-            callback.load(state["callback"])
-            callback.restored_ep_info = state["model"]["ep_info"]
-            if load_extra is not None and state.get("extra") is not None:
-                load_extra(state["extra"])
-            reset_training_envs(model, boundary_seed(spec.seed, callback.index))
-            advance(model.num_timesteps)
-            print(f"[{spec.algorithm}] resumed at step {model.num_timesteps} (checkpoint {callback.index})", flush=True)
-        remaining = cfg.total_timesteps - model.num_timesteps
-        if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=CallbackList([callback, *callbacks]), log_interval=log_interval, reset_num_timesteps=False)
-        if callback.last_eval_step != model.num_timesteps:
-            callback.evaluate(cfg.total_timesteps)  # the end of the curve
-    evals = _read_evals(ctx)
-    policy = to_moma_policy(model, meta={"algorithm": spec.algorithm, "env_id": spec.env, "seed": spec.seed})
-    policy.save(ctx.run_dir / "policy.zip")
-    ctx.save_policy({"config": policy.config(), "state_dict": policy.state_dict()})
-    final = evals[-1]
-    out = {"final_return": float(final["mean"]), "final_return_se": float(final["se"]), "env_steps": float(model.num_timesteps)}
-    out["best_return"] = float(max(e["mean"] for e in evals))
-    return out
+# -- the learner: moma's calling convention for the online family ------------------------------------
 
 
-def _read_evals(ctx) -> list[dict]:
-    from moma.experiments import store as S
-    from moma.logging import read_jsonl
+class OnlineLearner(Learner):
+    """A learner that imitates by acting: a Stable-Baselines3 algorithm and moma's change to its data.
 
-    return read_jsonl(ctx.run_dir / S.EVALS)
+    ``learn(n)`` takes n environment steps (SB3's ``learn(n, reset_num_timesteps=False)``). Its
+    points are the starts of SB3's rollouts. Subclasses implement ``build()`` -> (model, extra):
+    the SB3 algorithm, and the learner's own state (GAIL's discriminator) or None, and
+    ``sb3_callbacks()``.
 
+    Checkpoints (``moma.training.train``) fall on evaluations, at the start of a rollout; the
+    training envs are then reset with a seed from the run's seed and the checkpoint's index, in an
+    uninterrupted run as in a resumed one (the episode that was running is cut there, its last
+    transition keeping done=False, so SAC bootstraps through it as for a time limit). A physics
+    engine's mid-episode state cannot be saved in general; this way a resumed run makes the same
+    later updates as an uninterrupted one, for any environment.
+    """
 
-# -- the command line ----------------------------------------------------------------------------
+    unit = "env steps"
+    needs = ("demos",)
 
+    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
+        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
+        from moma.envs import env_spaces
 
-def add_common_cli(parser, algorithm: str, default_steps: int) -> None:
-    """The options every online learner's ``moma train`` parser has."""
-    from pathlib import Path
+        self.observation_space, self.action_space = env_spaces(self.env_id)
+        self.demos.check_spaces(self.observation_space, self.action_space)
+        self.model, self.extra = self.build()
+        self._boundaries = 0  # checkpoints taken
+        self._restored_ep_info: list | None = None
 
-    parser.add_argument("--env", required=True, help="environment id, e.g. HalfCheetahBulletEnv-v0 (moma envs lists them)")
-    parser.add_argument("--demos", required=True, help="demonstrations file (moma's .npz, or the paper's with --trusted)")
-    parser.add_argument("--trusted", action="store_true", help="allow pickle-based demo files (the paper's); only for files you trust")
-    parser.add_argument("--n-trajs", type=int, default=None, help="use the first K expert trajectories (default: the config's, 5)")
-    parser.add_argument("--steps", type=int, default=None, help=f"environment steps (default {default_steps:,})")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--eval-every", type=int, default=None, help="environment steps between evaluations (default 25,000)")
-    parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation (default 10)")
-    parser.add_argument("--out", type=Path, default=Path("runs") / "online", help="store folder; the run gets a folder of its own in it (default runs/online); run the same command again to resume")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override any config field (JSON value), e.g. --set sampling='\"balanced\"'; repeatable")
+    def build(self) -> tuple[Any, Any]:
+        raise NotImplementedError
 
+    def sb3_callbacks(self) -> list[BaseCallback]:
+        """The learner's own SB3 callbacks, run after moma's (GAIL's discriminator steps)."""
+        cfg = self.config
+        if isinstance(cfg, OffPolicyConfig) and cfg.restart_every is not None:
+            return [RestartCallback(cfg.restart_every, self.model.learning_starts, self.seed)]
+        return []
 
-def run_cli(args, algorithm: str, extra_overrides: dict[str, Any]) -> int:
-    """Build the RunSpec from the options and run it in this process through the sweep runner's
-    store (so that a second call with the same options resumes or skips the run)."""
-    import json
+    @property
+    def step(self) -> int:
+        return int(self.model.num_timesteps)
 
-    from moma.console import console
-    from moma.experiments import RunSpec, Store
-    from moma.experiments.runner import execute_job, make_job
+    def _learn(self, n: int, callbacks, progress: bool) -> None:
+        from stable_baselines3.common.callbacks import CallbackList as SB3CallbackList
 
-    overrides: dict[str, Any] = {}
-    if args.steps is not None:
-        overrides["total_timesteps"] = args.steps
-    if args.eval_every is not None:
-        overrides["eval_freq"] = args.eval_every
-    if args.eval_episodes is not None:
-        overrides["eval_episodes"] = args.eval_episodes
-    overrides.update({k: v for k, v in extra_overrides.items() if v is not None})
-    for item in args.set:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
-        key, value = item.split("=", 1)
-        try:
-            overrides[key] = json.loads(value)
-        except json.JSONDecodeError:
-            overrides[key] = value
-    spec = RunSpec(algorithm, args.env, seed=args.seed, data=str(args.demos), n_trajectories=args.n_trajs, overrides=overrides, trusted=args.trusted)
-    torch.set_num_threads(1)
-    store = Store(args.out)
-    outcome = execute_job(make_job(spec, store, num_threads=1, capture=False))
-    run_dir = store.run_dir(spec.run_id)
-    if outcome["state"] == "failed":
-        console.print(f"[red]{algorithm} failed[/]: {outcome['error']} (log: {run_dir / 'log.txt'})")
-        return 1
-    if outcome.get("skipped"):
-        console.print(f"{algorithm}: run {spec.run_id} is already complete in {run_dir}")
-        return 0
-    metrics = outcome.get("metrics", {})
-    console.print(f"[bold green]{algorithm} done[/]: {', '.join(f'{k}={v:.4g}' for k, v in metrics.items())}; run folder {run_dir} (policy.zip, evals.jsonl, metrics.csv, TensorBoard)")
-    return 0
+        from moma.console import progress_bar
 
+        if self.logger is not None:
+            self.model.set_logger(self.logger.sb3_logger())
+        end = self.step + n
+        with progress_bar(f"{self.name} {self.env_id}", end, enabled=progress) as advance:
+            advance(self.step)
+            point = PointCallback(self, callbacks, advance)
+            self.model.learn(total_timesteps=n, callback=SB3CallbackList([point, *self.sb3_callbacks()]), log_interval=1,
+                             reset_num_timesteps=False)
+
+    def schedule(self):
+        from moma.training.driver import Schedule
+
+        c = self.config
+        return Schedule(total=c.total_timesteps, eval_every=c.eval_freq, eval_episodes=c.eval_episodes,
+                        checkpoint_every=c.eval_freq, at_start=True, nominal=True)
+
+    def nominal_checkpoints(self) -> bool:
+        return True
+
+    def evaluation_policy(self):
+        return self.model
+
+    def on_evaluated(self, point: dict) -> None:
+        buffer = getattr(self.model, "replay_buffer", None)
+        if isinstance(buffer, ImitationReplayBuffer) and self.logger is not None:
+            self.logger.log(self.step, buffer.stats())
+
+    def prepare_checkpoint(self) -> None:
+        self._boundaries += 1
+
+    def after_checkpoint(self) -> None:
+        reset_training_envs(self.model, boundary_seed(self.seed, self._boundaries))
+
+    def after_resume(self) -> None:
+        reset_training_envs(self.model, boundary_seed(self.seed, self._boundaries))
+
+    @property
+    def policy(self):
+        return to_moma_policy(self.model, meta={"algorithm": self.name, "env_id": self.env_id, "seed": self.seed})
+
+    def final_metrics(self) -> dict[str, float]:
+        return {"env_steps": float(self.step)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"model": model_state(self.model), "extra": None if self.extra is None else self.extra.state_dict(),
+                "boundaries": self._boundaries}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        load_model_state(self.model, state["model"])
+        self._restored_ep_info = list(state["model"]["ep_info"])
+        if self.extra is not None and state.get("extra") is not None:
+            self.extra.load_state_dict(state["extra"])
+        self._boundaries = int(state["boundaries"])

@@ -12,16 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from moma.algorithms.online import (
-    OffPolicyConfig,
-    add_common_cli,
-    check_offpolicy_config,
-    expert_rows,
-    load_expert_dataset,
-    make_offpolicy_learner,
-    run_cli,
-    run_learner,
-)
+from moma.algorithms.online import OffPolicyConfig, OnlineLearner, check_offpolicy_config, expert_rows, make_offpolicy_learner
 
 NAME = "sqil"
 
@@ -37,27 +28,13 @@ def buffer_kwargs(cfg: Config, expert) -> dict:
     return dict(expert=expert, labels="sqil", sampling=cfg.sampling, expert_fraction=cfg.expert_fraction)
 
 
-def build(spec, cfg: Config):
-    from moma.envs import env_spaces
+class SQIL(OnlineLearner):
+    """SQIL as a moma learner: ``SQIL(env, demos=..., config=SQIL.Config(...), seed=0).learn(n)``."""
 
-    obs_space, act_space = env_spaces(spec.env)
-    dataset = load_expert_dataset(spec, cfg, obs_space, act_space)
-    return make_offpolicy_learner(spec.env, cfg, spec.seed, buffer_kwargs(cfg, expert_rows(dataset, act_space)))
+    name = NAME
+    Config = Config
 
-
-def train_run(spec, ctx) -> dict[str, float]:
-    """The trainer contract of ``moma.experiments``: SQIL for ``total_timesteps`` env steps."""
-    cfg = ctx.config(Config())
-    check_offpolicy_config(cfg)
-    model = build(spec, cfg)
-    return run_learner(model, spec, cfg, ctx)
-
-
-def register_cli(subparsers) -> None:
-    p = subparsers.add_parser(
-        NAME, help="SQIL (expert 1, learner 0, balanced replay) on SAC / soft Q-learning",
-        description="SQIL: SAC with expert transitions rewarded 1 and the learner's 0, sampled half and half.",
-    )
-    add_common_cli(p, NAME, Config.total_timesteps)
-    p.add_argument("--sampling", choices=["standard", "balanced"], default=None, help="replay sampling (default balanced)")
-    p.set_defaults(func=lambda args: run_cli(args, NAME, {"sampling": args.sampling}))
+    def build(self):
+        check_offpolicy_config(self.config)
+        rows = expert_rows(self.demos, self.action_space)
+        return make_offpolicy_learner(self.env_id, self.config, self.seed, buffer_kwargs(self.config, rows)), None

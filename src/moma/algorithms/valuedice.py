@@ -80,7 +80,7 @@ class _Reverse(torch.autograd.Function):
         return -g
 
 
-class ValueDICE:
+class ValueDICEStack:
     """S stacked ValueDICE learners (one per seed) on one dataset."""
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
@@ -200,21 +200,22 @@ class ValueDICE:
         self.random.load_state_dict(state["random"])
 
 
-LEARNER = ValueDICE
 
 
-def train(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> ValueDICE:
+def train_stacked(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> ValueDICEStack:
     """Train len(seeds) ValueDICE learners stacked in this process."""
-    learner = ValueDICE(cfg, data, seeds)
+    learner = ValueDICEStack(cfg, data, seeds)
     O.fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=NAME)
     return learner
 
 
-def train_run(spec, ctx) -> dict[str, float]:
-    """The experiment runner's entry point (``moma.experiments``): one seed, ``spec.seed``."""
-    cfg = ctx.config(Config())
-    return O.run_with_context(ValueDICE, cfg, spec, ctx)
+#: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.
+STACK = ValueDICEStack
 
 
-def register_cli(subparsers) -> None:
-    O.add_offline_parser(subparsers, NAME, Config, __doc__.split("\n\n")[0], train_run)
+class ValueDICE(O.OfflineLearner):
+    """ValueDICE as a moma learner: ``ValueDICE(env, demos=..., config=ValueDICE.Config(...), seed=0).learn(n)``."""
+
+    name = NAME
+    Config = Config
+    Stack = ValueDICEStack

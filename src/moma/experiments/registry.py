@@ -30,20 +30,10 @@ class TrainerNotAvailable(MomaError):
     """A figure needs a trainer whose module is not written (or not importable) yet."""
 
 
-# Where the paper's trainers live, and which part of moma adds each one.
-_PLANNED: dict[str, tuple[str, str]] = {
-    "bc": ("moma.algorithms.bc:train_run", "issue 7 (offline: BC, ValueDICE, AdVIL)"),
-    "valuedice": ("moma.algorithms.valuedice:train_run", "issue 7 (offline: BC, ValueDICE, AdVIL)"),
-    "advil": ("moma.algorithms.advil:train_run", "issue 7 (offline: BC, ValueDICE, AdVIL)"),
-    "gail": ("moma.algorithms.gail:train_run", "issue 5 (online: GAIL, SQIL, AdRIL)"),
-    "sqil": ("moma.algorithms.sqil:train_run", "issue 5 (online: GAIL, SQIL, AdRIL)"),
-    "adril": ("moma.algorithms.adril:train_run", "issue 5 (online: GAIL, SQIL, AdRIL)"),
-    "dagger": ("moma.algorithms.dagger:train_run", "issue 6 (interactive: DAgger, DAeQuIL)"),
-    "daequil": ("moma.algorithms.daequil:train_run", "issue 6 (interactive: DAgger, DAeQuIL)"),
-    "bounds": ("moma.tabular.bounds:train_run", "issue 3 (the bounds of Table 1)"),
-}
-_TRAINERS: dict[str, str] = {"toy": "moma.experiments.toy:train_run"}
-_TRAINERS.update({name: target for name, (target, _) in _PLANNED.items()})
+# Every algorithm of moma.algorithms trains through one trainer (the public API beneath it).
+_TRAINERS: dict[str, str] = {"toy": "moma.experiments.toy:train_run", "bounds": "moma.tabular.bounds:train_run"}
+_TRAINERS.update({name: "moma.experiments.trainers:train_run" for name in
+                  ("bc", "valuedice", "advil", "gail", "sqil", "adril", "dagger", "daequil")})
 
 
 def register_trainer(name: str, fn: str | TrainerFn) -> None:
@@ -118,19 +108,16 @@ def trainer_available(name: str) -> bool:
 
 
 def check_trainers(names: Sequence[str], what: str) -> None:
-    """Raise ``TrainerNotAvailable`` naming the part of moma that adds the missing trainers."""
+    """Raise ``TrainerNotAvailable`` naming the trainers that cannot be used, and why."""
     problems = {n: p for n in dict.fromkeys(names) if (p := trainer_problem(n))}
     if not problems:
         return
-    missing = {n for n, p in problems.items() if p == "not written yet" or p.endswith(" has no " + _TRAINERS[n].partition(":")[2])}
     if set(problems.values()) == {"not written yet"}:
         details = f" ({', '.join(_TRAINERS[n] for n in problems)}), not written yet"
     else:
         details = ": " + "; ".join(f"{n} ({_TRAINERS[n]}): {p}" for n, p in problems.items())
-    by = sorted({_PLANNED[n][1] for n in missing if n in _PLANNED and _TRAINERS[n] == _PLANNED[n][0]})
-    where = f"; {' and '.join(by)} will add {'it' if len(problems) == 1 else 'them'}" if by else ""
     plural = "s" if len(problems) > 1 else ""
-    raise TrainerNotAvailable(f"{what} needs the trainer{plural} {', '.join(problems)}{details}{where}")
+    raise TrainerNotAvailable(f"{what} needs the trainer{plural} {', '.join(problems)}{details}")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -76,11 +76,9 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
     try:
         from moma.experiments.context import RunContext, load_checkpoint_file
 
-        try:
-            checkpoint = load_checkpoint_file(run_dir / S.CHECKPOINT)
-        except Exception as err:  # an unreadable checkpoint: start over rather than fail forever
-            log.warning("checkpoint unreadable (%s: %s); starting from scratch", type(err).__name__, err)
-            checkpoint = None
+        # A checkpoint that cannot be loaded safely fails the run with what to do: starting over
+        # would silently throw away its work.
+        checkpoint = load_checkpoint_file(run_dir / S.CHECKPOINT)
         store.update_status(
             run_id,
             state="running",

@@ -1,0 +1,315 @@
+"""The one shape of every moma learner, and the callbacks it calls while it learns.
+
+Every algorithm (BC, ValueDICE, AdVIL offline; GAIL, SQIL, AdRIL online; DAgger, DAeQuIL
+interactive) is a ``Learner``::
+
+    learner = moma.AdVIL("Pendulum-v1", demos=demos, config=moma.AdVIL.Config(steps=5_000), seed=0)
+    learner.learn(5_000)              # n of its steps; call again to continue
+    moma.evaluate(learner.policy, "Pendulum-v1")
+    learner.save("advil.zip")          # everything needed to continue exactly
+    learner = moma.AdVIL.load("advil.zip")
+
+A learner's steps are its ``unit``: gradient updates (offline), environment steps (online) or
+rounds (interactive). While it learns it calls its callbacks at *points*, the places where its
+state can be saved and resumed exactly: the end of a chunk of ``log_every`` updates (offline),
+the start of an SB3 rollout (online), the end of a round (interactive). ``moma.training.train``
+builds evaluation, checkpoints, metrics and progress from these callbacks, the same way for all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import io
+import json
+import os
+import tempfile
+import zipfile
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any, ClassVar, Iterable, Sequence, TypeVar
+
+from moma.errors import ConfigError, DataError
+
+L = TypeVar("L", bound="Learner")
+
+#: The saved learner's format (``Learner.save``): a zip of learner.json, state.pt, policy.zip, demos.npz.
+LEARNER_FORMAT = "moma-learner"
+LEARNER_FORMAT_VERSION = 1
+
+
+class Callback:
+    """Hooks a learner calls while it learns; override what you need.
+
+    ``on_point(learner, step, metrics)``: at every point (see the module docstring). ``step`` is
+    the x of a learning curve there (updates, environment steps or the round just finished);
+    ``metrics`` are the learner's means since the last point (may be empty). Return True to stop.
+    """
+
+    def on_start(self, learner: "Learner") -> None:
+        pass
+
+    def on_point(self, learner: "Learner", step: int, metrics: dict[str, float]) -> bool | None:
+        return None
+
+    def on_end(self, learner: "Learner") -> None:
+        pass
+
+
+class CallbackList(Callback):
+    def __init__(self, callbacks: Iterable[Callback] = ()):
+        self.callbacks = list(callbacks)
+        for c in self.callbacks:
+            if not isinstance(c, Callback):
+                raise ConfigError(f"callbacks must be moma.training.Callback instances, got {type(c).__name__}")
+
+    def on_start(self, learner):
+        for c in self.callbacks:
+            c.on_start(learner)
+
+    def on_point(self, learner, step, metrics):
+        stop = False
+        for c in self.callbacks:
+            stop = bool(c.on_point(learner, step, metrics)) or stop
+        return stop
+
+    def on_end(self, learner):
+        for c in self.callbacks:
+            c.on_end(learner)
+
+
+def env_id_of(env: Any) -> str:
+    """An environment id from an id or a Gymnasium env made from a registered id."""
+    if isinstance(env, str):
+        if not env:
+            raise ConfigError("env: expected an environment id, got an empty string")
+        return env
+    spec = getattr(getattr(env, "unwrapped", env), "spec", None) or getattr(env, "spec", None)
+    if spec is not None and getattr(spec, "id", None):
+        return str(spec.id)
+    raise ConfigError(f"env: expected an environment id or a Gymnasium env made by gymnasium.make, got {type(env).__name__}")
+
+
+class Learner(ABC):
+    """An imitation learner: build it, ``learn(n)``, read ``policy``, ``save`` and ``load``.
+
+    Subclasses set ``name`` (the CLI's), ``Config`` (a frozen dataclass of the paper's defaults),
+    ``unit`` and ``needs`` (``"demos"``, ``"expert"``), and implement ``_learn``,
+    ``policy``, ``state_dict`` and ``load_state_dict``.
+    """
+
+    name: ClassVar[str]
+    Config: ClassVar[type]
+    unit: ClassVar[str]  # "updates", "env steps" or "rounds"
+    needs: ClassVar[tuple[str, ...]] = ()
+    #: env id -> config overrides (the paper's per-environment tables); ``config_for`` applies them
+    presets: ClassVar[dict[str, dict[str, Any]]] = {}
+
+    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
+        from moma.seeding import seed_everything
+
+        self.env_id = env_id_of(env)
+        if config is None:
+            config = self.config_for(self.env_id)
+        if not isinstance(config, self.Config):
+            raise ConfigError(f"{self.name}: config must be a {self.Config.__module__}.Config, got {type(config).__name__}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError(f"{self.name}: seed must be a non-negative integer, got {seed!r}")
+        if "demos" in self.needs and demos is None:
+            raise ConfigError(f"{self.name} learns from demonstrations: give demos= (a moma.data.Dataset or a file)")
+        if "expert" in self.needs and expert is None and not getattr(config, "expert", None):
+            raise ConfigError(f"{self.name} asks an expert: give expert=")
+        self.config, self.seed = config, int(seed)
+        self.demos = _as_dataset(demos, self.env_id) if demos is not None else None
+        self.expert = expert
+        self.logger = None  # a moma.logging.MetricsLogger, set by moma.training.train
+        self.stopped = False  # True once the learner has decided to stop (AdVIL's collapse detector)
+        seed_everything(self.seed)
+
+    # -- configuration ----------------------------------------------------------------------------
+    @classmethod
+    def config_for(cls, env: Any, **overrides: Any) -> Any:
+        """The paper's config for ``env`` (its preset applied), then ``overrides`` (type-checked)."""
+        from moma.config import replace_checked
+
+        cfg = replace_checked(cls.Config(), cls.presets.get(env_id_of(env), {}), where=f"{cls.name} preset")
+        return replace_checked(cfg, overrides, where=cls.name)
+
+    # -- learning -----------------------------------------------------------------------------------
+    @property
+    @abstractmethod
+    def step(self) -> int:
+        """Steps (of ``unit``) done so far."""
+
+    def learn(self: L, n: int, callbacks: Sequence[Callback] | Callback = (), progress: bool = False) -> L:
+        """Train for ``n`` more steps (updates, environment steps or rounds: ``unit``). Returns self."""
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ConfigError(f"{self.name}.learn: n must be a non-negative integer, got {n!r}")
+        cbs = callbacks if isinstance(callbacks, CallbackList) else CallbackList([callbacks] if isinstance(callbacks, Callback) else callbacks)
+        cbs.on_start(self)
+        try:
+            if n and not self.stopped:
+                self._learn(n, cbs, progress)
+        finally:
+            cbs.on_end(self)
+        return self
+
+    @abstractmethod
+    def _learn(self, n: int, callbacks: CallbackList, progress: bool) -> None: ...
+
+    @property
+    @abstractmethod
+    def policy(self) -> Any:
+        """The current policy: a ``moma.policies.MomaPolicy`` (``predict`` as SB3's, ``act`` as moma's)."""
+
+    @abstractmethod
+    def schedule(self) -> Any:
+        """The ``moma.training.Schedule`` its config asks for (length, evaluations, checkpoints)."""
+
+    def evaluation_policy(self) -> Any:
+        """What ``moma.training.train`` evaluates (the policy; online: the SB3 model it is made from)."""
+        return self.policy
+
+    def on_evaluated(self, point: dict) -> None:
+        """Called after each evaluation of ``moma.training.train`` with its point."""
+
+    def nominal_checkpoints(self) -> bool:
+        """True when checkpoints must fall on evaluations (online: both at rollout starts)."""
+        return False
+
+    def final_metrics(self) -> dict[str, float]:
+        """Numbers for a run's final.json besides its evaluations (the last metrics, by default)."""
+        return {}
+
+    def prepare_checkpoint(self) -> None:
+        """Called just before a checkpoint is taken (online learners reset their envs here)."""
+
+    def after_checkpoint(self) -> None:
+        """Called just after a checkpoint was taken (online learners reset their envs here)."""
+
+    def after_resume(self) -> None:
+        """Called after ``load_state_dict`` when a run resumes from a checkpoint."""
+
+    # -- state --------------------------------------------------------------------------------------
+    @abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly: tensors, numpy arrays and plain data."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the learner to one zip (atomically): ``learner.json`` (what it is), ``state.pt``
+        (``weights_only``-loadable state), ``policy.zip`` (``moma.policies.load_policy``) and, for
+        learners built from demonstrations, ``demos.npz`` (moma's format)."""
+        from moma.io import atomic_write_bytes
+        from moma.training.state import state_bytes
+
+        path = Path(path)
+        meta = {
+            "format": LEARNER_FORMAT, "format_version": LEARNER_FORMAT_VERSION,
+            "learner": f"{type(self).__module__}:{type(self).__qualname__}", "name": self.name,
+            "env_id": self.env_id, "seed": self.seed, "step": self.step, "unit": self.unit,
+            "config": config_to_json(self.config),
+            "expert": None if self.expert is None else (self.expert if isinstance(self.expert, str) else repr(self.expert)),
+        }
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("learner.json", json.dumps(meta, indent=1))
+            zf.writestr("state.pt", state_bytes(self.state_dict()))
+            with tempfile.TemporaryDirectory() as tmp:
+                zf.writestr("policy.zip", self.policy.save(Path(tmp) / "policy.zip").read_bytes())
+                if self.demos is not None:
+                    from moma.data import save_demos
+
+                    zf.writestr("demos.npz", save_demos(self.demos, Path(tmp) / "demos.npz").read_bytes())
+        atomic_write_bytes(path, buffer.getvalue())
+        return path
+
+    @classmethod
+    def load(cls: type[L], path: str | os.PathLike, *, expert: Any = None, demos: Any = None) -> L:
+        """A learner saved by ``save``, ready to continue. Interactive learners whose expert is not
+        named by their config (an object given as ``expert=``) need it given again."""
+        from moma.training.state import load_state_bytes
+
+        path = Path(path)
+        meta, state, saved_demos = read_learner_file(path)
+        target = resolve_learner_class(meta["learner"], path)
+        if cls is not Learner and not issubclass(target, cls):
+            raise DataError(f"{path}: holds a {meta['name']} learner, not {cls.name}; load it with {target.__name__}.load")
+        from moma.config import config_from_json
+
+        config = config_from_json(target.Config, meta["config"], where=f"{path}: config")
+        if "expert" in target.needs and expert is None and meta.get("expert") and not getattr(config, "expert", None):
+            raise ConfigError(f"{path}: this {meta['name']} learner was built with an expert object; give it again: load(path, expert=...)")
+        learner = target(meta["env_id"], demos=demos if demos is not None else saved_demos, expert=expert,
+                         config=config, seed=int(meta["seed"]))
+        learner.load_state_dict(load_state_bytes(state, f"{path}: state.pt"))
+        return learner
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(env={self.env_id!r}, seed={self.seed}, step={self.step} {self.unit})"
+
+
+def read_learner_file(path: Path) -> tuple[dict, bytes, Any]:
+    """(learner.json, state.pt's bytes, the Dataset or None) of a saved learner, checked."""
+    if not path.is_file():
+        raise DataError(f"{path}: {'not a regular file' if path.exists() else 'no such file'} (expected a learner saved by Learner.save)")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            missing = {"learner.json", "state.pt"} - names
+            if missing:
+                raise DataError(f"{path}: not a saved moma learner (no {', '.join(sorted(missing))} inside)")
+            meta = json.loads(zf.read("learner.json"))
+            state = zf.read("state.pt")
+            demos_bytes = zf.read("demos.npz") if "demos.npz" in names else None
+    except zipfile.BadZipFile:
+        raise DataError(f"{path}: not a saved moma learner (not a zip file)") from None
+    except json.JSONDecodeError as err:
+        raise DataError(f"{path}: learner.json is not valid JSON ({err})") from None
+    if not isinstance(meta, dict) or meta.get("format") != LEARNER_FORMAT:
+        raise DataError(f"{path}: learner.json: expected format {LEARNER_FORMAT!r}")
+    if meta.get("format_version") != LEARNER_FORMAT_VERSION:
+        raise DataError(f"{path}: learner.json: format_version {meta.get('format_version')!r}, this moma reads {LEARNER_FORMAT_VERSION}")
+    for key, kind in (("learner", str), ("env_id", str), ("seed", int), ("config", dict), ("name", str)):
+        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
+            raise DataError(f"{path}: learner.json: field {key!r} must be a {kind.__name__}, got {meta.get(key)!r}")
+    demos = None
+    if demos_bytes is not None:
+        from moma.data import load_demos
+
+        with tempfile.TemporaryDirectory() as tmp:
+            file = Path(tmp) / "demos.npz"
+            file.write_bytes(demos_bytes)
+            demos = load_demos(file)
+    return meta, state, demos
+
+
+def resolve_learner_class(target: str, path: Path) -> type[Learner]:
+    module, _, qualname = target.partition(":")
+    if not module.startswith("moma.algorithms."):
+        raise DataError(f"{path}: learner.json names {target!r}, not one of moma's learners")
+    try:
+        cls = getattr(importlib.import_module(module), qualname)
+    except (ImportError, AttributeError):
+        raise DataError(f"{path}: learner.json names {target!r}, which this moma does not have") from None
+    if not (isinstance(cls, type) and issubclass(cls, Learner)):
+        raise DataError(f"{path}: {target!r} is not a moma learner")
+    return cls
+
+
+def config_to_json(config: Any) -> dict[str, Any]:
+    from moma.io import as_json
+
+    return as_json(dataclasses.asdict(config))
+
+
+def _as_dataset(demos: Any, env_id: str):
+    from moma.data import Dataset, load_demos
+
+    if isinstance(demos, Dataset):
+        return demos
+    if isinstance(demos, (str, os.PathLike)):
+        return load_demos(demos, env_id=env_id)
+    raise ConfigError(f"demos: expected a moma.data.Dataset or the path of a demonstrations file, got {type(demos).__name__}")
