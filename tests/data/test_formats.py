@@ -189,3 +189,160 @@ def test_minari_round_trip(tmp_path, monkeypatch):
     no_final = Dataset([Trajectory(obs=np.zeros((3, 4)), acts=np.zeros(3, dtype=np.int64))])
     with pytest.raises(DataError, match="trajectory 0: Minari episodes need the final observation"):
         export_minari(no_final, "moma/test2-v0", "CartPole-v1")
+
+
+# -- malformed files: every field's type and shape, every declared size, before any allocation ----
+
+
+@pytest.mark.parametrize(
+    "changes,message",
+    [
+        ({"format_version": np.array(1.5)}, r"field 'format_version': expected an integer scalar, got float64"),
+        ({"format_version": np.array([1, 1])}, r"field 'format_version': expected an integer scalar, got int64 of shape \(2,\)"),
+        ({"format_version": np.array("1")}, r"field 'format_version': expected an integer scalar"),
+        ({"lengths": np.array([6.0, 6.0, 6.0])}, r"field 'lengths': expected a 1-d array of integers, got float64"),
+        ({"obs_lengths": np.array([7.0, 7.0, 7.0])}, r"field 'obs_lengths': expected a 1-d array of integers"),
+        ({"lengths": np.array([[6, 6, 6]])}, r"field 'lengths': expected a 1-d array of integers, got int64 of shape \(1, 3\)"),
+        ({"has_rewards": np.array([1, 1, 1])}, r"field 'has_rewards': expected a 1-d array of booleans"),
+        ({"obs": np.array(3.0)}, r"field 'obs': expected an array of numbers with at least one dimension"),
+        ({"acts": np.array(["a"] * 18)}, r"field 'acts': expected an array of numbers"),
+        ({"header": np.array("[1, 2]")}, r"field 'header': expected a JSON object, got a list"),
+        ({"header": np.array('{"env_id": 3}')}, r"field 'header': 'env_id' must be a string or null, got a number"),
+        ({"header": np.array('{"meta": [1]}')}, r"field 'header': 'meta' must be an object or null, got a list"),
+        ({"header": np.array("[" * 100_000 + "]" * 100_000)}, r"field 'header' is not valid JSON"),
+        ({"meta": np.array('{"a": 1}')}, r"field 'meta': expected a JSON list, got an object"),
+        ({"meta": np.array('[[1], {}, {}]')}, r"d.npz, trajectory 0: field 'meta': expected a JSON object, got a list"),
+        ({"lengths": np.array([-6, 12, 12])}, r"trajectory 0: field 'lengths' is -6, expected at least 1 step"),
+        ({"obs_lengths": np.array([7, 9, 5])}, r"trajectory 1: field 'obs_lengths' is 9, expected 6 or 7"),
+        # int64 sums wrap around; the check adds Python integers
+        ({"lengths": np.array([2**62] * 3), "obs_lengths": np.array([2**62] * 3)}, r"field 'obs' has 21 rows, the lengths say 13835058055282163712"),
+        ({"__moma_format__": np.array("other")}, r"field '__moma_format__' is 'other', expected 'moma-demos'"),
+    ],
+)
+def test_malformed_fields_name_the_file_and_the_field(tmp_path, changes, message):
+    path = save_demos(cartpole_like(), tmp_path / "d.npz")
+    _rewrite(path, **changes)
+    with pytest.raises(DataError, match=message):
+        load_demos(path)
+
+
+def _npz_with_member(path, name, member: bytes):
+    """A valid demo file whose member ``name`` is replaced by raw .npy bytes."""
+    with np.load(save_demos(cartpole_like(), path), allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    with zipfile.ZipFile(path, "w") as zf:
+        for key, value in arrays.items():
+            if key == name:
+                zf.writestr(f"{key}.npy", member)
+            else:
+                with zf.open(f"{key}.npy", "w") as handle:
+                    np.lib.format.write_array(handle, value)
+
+
+def _npy_header(shape, descr="<f8") -> bytes:
+    import io
+
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buffer, {"descr": descr, "fortran_order": False, "shape": shape})
+    return buffer.getvalue()
+
+
+def test_a_header_declaring_more_than_the_file_holds_is_refused_before_allocating(tmp_path):
+    path = tmp_path / "d.npz"
+    _npz_with_member(path, "obs", _npy_header((10**12, 4)) + b"\0" * 64)  # 32 TB declared, 64 bytes held
+    with pytest.raises(DataError, match=r"d.npz: field 'obs': its header declares shape \(1000000000000, 4\) .* the file holds 64 bytes"):
+        load_demos(path)
+    _npz_with_member(path, "obs", _npy_header((7, 4), descr="|O") + b"\0" * 64)
+    with pytest.raises(DataError, match=r"field 'obs': expected an array of numbers .* got object"):
+        load_demos(path)
+    _npz_with_member(path, "obs", b"\x93NUMPY\x01\x00\xff\xff{garbage")
+    with pytest.raises(DataError, match=r"field 'obs' is truncated or corrupt"):
+        load_demos(path)
+
+
+def test_a_zip_member_declaring_more_than_its_compressed_bytes_is_refused(tmp_path):
+    import struct
+
+    path = save_demos(cartpole_like(), tmp_path / "d.npz")
+    data = bytearray(path.read_bytes())
+    # the central directory's uncompressed size of the first member: claim 1 TB
+    central = data.index(b"PK\x01\x02")
+    struct.pack_into("<I", data, central + 24, 0xFFFFFFF0)
+    path.write_bytes(bytes(data))
+    with pytest.raises(DataError, match=r"d.npz: member .* declares 4294967280 bytes, more than its .* stored bytes can hold"):
+        load_demos(path)
+
+
+def test_non_regular_files_are_refused_with_what_they_are(tmp_path):
+    fifo = tmp_path / "pipe.npz"
+    os.mkfifo(fifo)
+    with pytest.raises(DataError, match=r"pipe.npz: is a FIFO \(named pipe\), not a regular file"):
+        load_demos(fifo)  # would block forever on open()
+    with pytest.raises(DataError, match=r"/dev/zero: is a character device, not a regular file"):
+        load_demos("/dev/zero")
+    with pytest.raises(DataError, match=r"is a folder"):
+        load_demos(tmp_path)
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    with pytest.raises(DataError, match=r"a: too many levels of symbolic links \(a link loop\)"):
+        load_demos(tmp_path / "a")
+    (tmp_path / "dangling.npz").symlink_to(tmp_path / "gone.npz")
+    with pytest.raises(DataError, match=r"dangling.npz: no such file: it is a symbolic link to .*gone.npz"):
+        load_demos(tmp_path / "dangling.npz")
+    # a link to a good file is followed
+    (tmp_path / "link.npz").symlink_to(save_demos(cartpole_like(), tmp_path / "d.npz"))
+    assert len(load_demos(tmp_path / "link.npz")) == 3
+
+
+def test_an_unreadable_file_says_permission_denied(tmp_path, monkeypatch):
+    path = save_demos(cartpole_like(), tmp_path / "d.npz")
+    if os.geteuid() != 0:  # root reads anything: simulate below
+        path.chmod(0)
+        with pytest.raises(DataError, match=r"d.npz: permission denied"):
+            load_demos(path)
+        path.chmod(0o644)
+    real_open = os.open
+
+    def denied(p, *args, **kwargs):
+        if str(p) == str(path):
+            raise PermissionError(13, "Permission denied", str(p))
+        return real_open(p, *args, **kwargs)
+
+    monkeypatch.setattr(os, "open", denied)
+    with pytest.raises(DataError, match=r"d.npz: permission denied: this user cannot read it"):
+        load_demos(path)
+
+
+def test_continuous_actions_outside_the_bounds_are_refused(tmp_path):
+    inside = Trajectory(obs=np.zeros((4, 3)), acts=np.array([[-2.0], [2.0000001], [1.0]], dtype=np.float32))
+    far = Trajectory(obs=np.zeros((4, 3)), acts=np.array([[0.0], [1e6], [0.0]]))
+    path = save_demos(Dataset([inside, far]), tmp_path / "p.npz")
+    with pytest.raises(
+        DataError, match=r"p.npz, trajectory 1: field 'acts': action 1e\+06 at step 1, element \(0,\) is above the high bound 2 of the action space \[-2, 2\]"
+    ):
+        load_demos(path, env_id="Pendulum-v1")
+    low = Trajectory(obs=np.zeros((3, 3)), acts=np.array([[0.0], [-2.5]]))
+    path = save_demos(Dataset([low]), tmp_path / "q.npz")
+    with pytest.raises(DataError, match=r"q.npz, trajectory 0: .* -2.5 at step 1, .* below the low bound -2"):
+        load_demos(path, env_id="Pendulum-v1")
+    assert len(load_demos(save_demos(Dataset([inside]), tmp_path / "ok.npz"), env_id="Pendulum-v1")) == 1
+
+
+def test_discrete_states_out_of_range_are_refused():
+    import gymnasium as gym
+
+    d = Dataset([Trajectory(obs=np.array([0, 1, 7]), acts=np.array([0, 1, 0]))], source="t.npz")
+    with pytest.raises(DataError, match=r"t.npz, trajectory 0: field 'obs': discrete state 7 at step 2 is out of range, expected 0..4"):
+        d.check_spaces(gym.spaces.Discrete(5), gym.spaces.Discrete(2))
+
+
+def test_an_unknown_env_id_in_the_header_warns_naming_it(tmp_path):
+    d = Dataset(cartpole_like().trajectories, env_id="NoSuchEnv-v9")
+    path = save_demos(d, tmp_path / "d.npz")
+    with pytest.warns(UserWarning, match=r"d.npz: field 'header' names env_id 'NoSuchEnv-v9', which neither moma nor Gymnasium knows"):
+        assert load_demos(path).env_id == "NoSuchEnv-v9"
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_demos(save_demos(cartpole_like(), tmp_path / "known.npz"))  # CartPole-v1: no warning

@@ -4,23 +4,32 @@ Formats:
 
 - **moma** (``.npz``, no pickle): the trajectories concatenated field by field with their lengths,
   a format name and a version, metadata as one JSON string. Written atomically. Safe to load from
-  anyone: ``np.load(..., allow_pickle=False)``.
+  anyone: no pickle, and every member's .npy header (dtype, shape, declared size) is checked
+  against what the field must hold and what the file holds before its data is read.
 - **paper** (the ``demos.npz`` files released with the paper): one pickled dict per trajectory.
-  Unpickling can run arbitrary code, so loading needs ``trusted=True`` (``--trusted`` on the CLI).
+  Unpickling can run arbitrary code, so loading needs ``trusted=True`` (``--trusted`` on the CLI),
+  or ``trusted="sha256:..."``, which unpickles only the file with that digest (the paper's figures
+  pin the authors' release this way, ``moma.paths.released_pin``).
   The files hold neither the final observation nor rewards; how each episode ended is inferred
   from the environment's time limit (shorter than the limit: terminated) and marked so in the
   trajectory's metadata.
 - **minari** (optional extra, ``moma.data.minari_io``).
 
-``load_demos(path)`` detects the format and raises ``DataError`` naming the file and trajectory
+``load_demos(path)`` opens the file through ``moma.files.open_regular`` (no FIFOs, devices or link
+loops), detects the format and raises ``DataError`` naming the file, the trajectory and the field
 for anything it cannot use.
 """
 
 from __future__ import annotations
 
+import io
 import json
+import math
 import os
+import re
+import warnings
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +37,8 @@ import numpy as np
 
 from moma.data.dataset import Dataset
 from moma.data.trajectory import Trajectory
-from moma.errors import DataError
+from moma.errors import ConfigError, DataError
+from moma.files import ZIP_ERRORS, check_member_size, open_regular, open_zip, sha256_hex
 from moma.io import atomic_save_npz
 
 FORMAT_NAME = "moma-demos"
@@ -78,12 +88,17 @@ def save_demos(dataset: Dataset, path: str | os.PathLike) -> Path:
     return path
 
 
-def load_demos(path: str | os.PathLike, trusted: bool = False, env_id: str | None = None) -> Dataset:
+def load_demos(
+    path: str | os.PathLike, trusted: bool | str = False, env_id: str | None = None
+) -> Dataset:
     """Load demonstrations from a moma or paper ``.npz`` file, or a Minari dataset.
 
-    ``trusted=True`` allows the paper's pickle-based format. With ``env_id``, every trajectory is
-    checked against that environment's observation and action spaces.
+    ``trusted=True`` allows the paper's pickle-based format. ``trusted="sha256:<hex>"`` allows it
+    only for the file with that digest (``moma.paths.released_pin``: how the paper's figures name
+    the authors' release, so that another file at the same path is refused). With ``env_id``,
+    every trajectory is checked against that environment's observation and action spaces.
     """
+    pin = _pinned_digest(trusted)
     path_str = str(path)
     if path_str.startswith("minari:"):
         from moma.data.minari_io import load_minari
@@ -91,32 +106,25 @@ def load_demos(path: str | os.PathLike, trusted: bool = False, env_id: str | Non
         dataset = load_minari(path_str[len("minari:") :])
     else:
         path = Path(path)
-        if not path.exists():
-            raise DataError(f"{path}: no such file")
-        if path.is_dir():
-            raise DataError(f"{path}: is a folder, expected a .npz file (or 'minari:<dataset id>')")
-        archive = _open_npz(path, allow_pickle=False)
-        with archive:
-            keys = set(archive.files)
-            if _FORMAT_KEY in keys:
-                dataset = _read_moma(archive, path)
-            elif "num_trajs" in keys:
-                if not trusted:
+        with open_regular(path, expected="a .npz file (or 'minari:<dataset id>')") as handle:
+            with open_zip(handle, path, "a .npz archive") as zf:
+                members = {name[: -len(".npy")]: name for name in zf.namelist() if name.endswith(".npy")}
+                if _FORMAT_KEY in members:
+                    dataset = _read_moma(zf, members, path)
+                elif "num_trajs" not in members:
                     raise DataError(
-                        f"{path}: this is the paper's demonstration format, which stores pickled Python "
-                        "objects; unpickling can run arbitrary code, so moma loads it only when you trust "
-                        "the file: pass trusted=True (CLI: --trusted), or convert it once with "
-                        "`moma demos convert --trusted` to moma's pickle-free format"
+                        f"{path}: not a demonstration file: expected moma's format (key '{_FORMAT_KEY}') or the "
+                        f"paper's (key 'num_trajs'), found keys {sorted(members)[:8]}"
                     )
-                dataset = None
-            else:
-                raise DataError(
-                    f"{path}: not a demonstration file: expected moma's format (key '{_FORMAT_KEY}') or the "
-                    f"paper's (key 'num_trajs'), found keys {sorted(keys)[:8]}"
-                )
-        if dataset is None:
-            with _open_npz(path, allow_pickle=True) as archive:
-                dataset = _read_paper(archive, path)
+                elif trusted is not True and pin is None:
+                    raise DataError(f"{path}: this is the paper's demonstration format, which stores pickled Python objects; {_HOW_TO_TRUST}")
+                else:
+                    dataset = None
+            if dataset is None:
+                handle.seek(0)
+                source = handle if trusted is True else io.BytesIO(_pinned_bytes(handle, path, pin))
+                with _open_npz(source, path, allow_pickle=True) as archive:
+                    dataset = _read_paper(archive, path)
     if env_id is not None:
         from moma.envs import env_spaces
 
@@ -125,10 +133,38 @@ def load_demos(path: str | os.PathLike, trusted: bool = False, env_id: str | Non
     return dataset
 
 
-def _open_npz(path: Path, allow_pickle: bool):
+def _pinned_digest(trusted: bool | str) -> str | None:
+    if isinstance(trusted, bool):
+        return None
+    if isinstance(trusted, str) and re.fullmatch(r"sha256:[0-9a-f]{64}", trusted):
+        return trusted[len("sha256:") :]
+    raise ConfigError(f"trusted must be True, False or 'sha256:<64 hex digits>', got {trusted!r}")
+
+
+_HOW_TO_TRUST = (
+    "unpickling can run arbitrary code, so moma loads it only when you trust the file: pass trusted=True "
+    "(CLI: --trusted), or convert it once with `moma demos convert --trusted` to moma's pickle-free format"
+)
+
+
+def _pinned_bytes(handle, path: Path, pin: str) -> bytes:
+    """The file's bytes when their SHA-256 is ``pin``; they are read once, hashed and then loaded
+    from memory, so the file cannot change between the check and the unpickling."""
+    data = handle.read()
+    digest = sha256_hex(data)
+    if digest != pin:
+        raise DataError(
+            f"{path}: not the paper's released file: its SHA-256 is {digest[:16]}..., the release's is "
+            f"{pin[:16]}... (pinned in moma/experts/paper_digests.json); it stores pickled Python objects and "
+            + _HOW_TO_TRUST
+        )
+    return data
+
+
+def _open_npz(source, path: Path, allow_pickle: bool):
     try:
-        archive = np.load(path, allow_pickle=allow_pickle)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
+        archive = np.load(source, allow_pickle=allow_pickle)
+    except ZIP_ERRORS as err:
         raise DataError(f"{path}: truncated or corrupt file, expected a .npz archive ({err})") from None
     if not isinstance(archive, np.lib.npyio.NpzFile):
         raise DataError(f"{path}: expected a .npz archive of named arrays, got a single array")
@@ -140,37 +176,169 @@ def _read(archive, path: Path, key: str) -> np.ndarray:
         return archive[key]
     except KeyError:
         raise DataError(f"{path}: field '{key}' is missing") from None
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
+    except ZIP_ERRORS as err:
         raise DataError(f"{path}: field '{key}' is truncated or corrupt ({err})") from None
 
 
-def _read_moma(archive, path: Path) -> Dataset:
-    version = int(_read(archive, path, "format_version"))
+# What each field of moma's format holds: dtype kinds and number of dimensions (None: at least 1).
+_FIELDS = {
+    _FORMAT_KEY: ("U", 0),
+    "format_version": ("iu", 0),
+    "header": ("U", 0),
+    "meta": ("U", 0),
+    "obs": ("iuf", None),
+    "obs_lengths": ("iu", 1),
+    "acts": ("iuf", None),
+    "lengths": ("iu", 1),
+    "rewards": ("f", 1),
+    "has_rewards": ("b", 1),
+    "terminated": ("b", 1),
+    "truncated": ("b", 1),
+}
+_KIND_NAMES = {"U": "strings", "iu": "integers", "iuf": "numbers", "f": "floats", "b": "booleans"}
+
+
+def _expected(kinds: str, ndim: int | None) -> str:
+    if ndim == 0:
+        return "a string" if kinds == "U" else "an integer scalar"
+    if ndim == 1:
+        return f"a 1-d array of {_KIND_NAMES[kinds]}"
+    return f"an array of {_KIND_NAMES[kinds]} with at least one dimension"
+
+
+@dataclass(frozen=True)
+class _Declared:
+    """A field's .npy header, read and checked before its data is."""
+
+    name: str
+    info: zipfile.ZipInfo
+    shape: tuple[int, ...]
+    dtype: np.dtype
+    fortran: bool
+    offset: int
+
+
+def _declared(zf: zipfile.ZipFile, members: dict[str, str], path: Path, name: str) -> _Declared:
+    """Parse a field's header and check its type and shape, and that the size it declares is the
+    size the member holds (which ``check_member_size`` ties to the file's), allocating nothing."""
+    if name not in members:
+        raise DataError(f"{path}: field '{name}' is missing")
+    info = check_member_size(zf, path, members[name])
+    kinds, ndim = _FIELDS[name]
+    try:
+        with zf.open(info) as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+            else:
+                raise ValueError(f"unsupported .npy version {version}")
+            offset = f.tell()
+    except ZIP_ERRORS as err:
+        raise DataError(f"{path}: field '{name}' is truncated or corrupt ({err})") from None
+    wrong_type = dtype.hasobject or dtype.kind not in kinds or dtype.fields is not None or dtype.subdtype is not None
+    if wrong_type or (ndim is None and len(shape) < 1) or (ndim is not None and len(shape) != ndim):
+        raise DataError(f"{path}: field '{name}': expected {_expected(kinds, ndim)}, got {dtype} of shape {shape}")
+    declared = math.prod(shape) * dtype.itemsize
+    if declared != info.file_size - offset:
+        raise DataError(
+            f"{path}: field '{name}': its header declares shape {shape} of {dtype} ({declared} bytes), "
+            f"the file holds {info.file_size - offset} bytes for it"
+        )
+    return _Declared(name, info, tuple(shape), dtype, fortran, offset)
+
+
+def _load(zf: zipfile.ZipFile, path: Path, field: _Declared) -> np.ndarray:
+    nbytes = math.prod(field.shape) * field.dtype.itemsize
+    try:
+        with zf.open(field.info) as f:
+            f.seek(field.offset)
+            data = f.read(nbytes)
+            f.read()  # to the end of the member, so that zipfile checks its CRC
+    except ZIP_ERRORS as err:
+        raise DataError(f"{path}: field '{field.name}' is truncated or corrupt ({err})") from None
+    if len(data) != nbytes:
+        raise DataError(f"{path}: field '{field.name}' is truncated: {len(data)} of {nbytes} bytes")
+    return np.frombuffer(data, dtype=field.dtype).reshape(field.shape, order="F" if field.fortran else "C")
+
+
+def _read_field(zf: zipfile.ZipFile, members: dict[str, str], path: Path, name: str) -> np.ndarray:
+    return _load(zf, path, _declared(zf, members, path, name))
+
+
+def _json_field(zf, members, path: Path, name: str, expected: type):
+    text = str(_read_field(zf, members, path, name))
+    try:
+        value = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as err:
+        raise DataError(f"{path}: field '{name}' is not valid JSON ({str(err)[:80]})") from None
+    if not isinstance(value, expected):
+        raise DataError(f"{path}: field '{name}': expected a JSON {_JSON_NAMES[expected]}, got {_json_type(value)}")
+    return value
+
+
+_JSON_NAMES = {dict: "object", list: "list"}
+
+
+def _json_type(value) -> str:
+    return {dict: "an object", list: "a list", str: "a string", bool: "a boolean", type(None): "null"}.get(type(value), "a number")
+
+
+def _read_moma(zf: zipfile.ZipFile, members: dict[str, str], path: Path) -> Dataset:
+    name = str(_read_field(zf, members, path, _FORMAT_KEY))
+    if name != FORMAT_NAME:
+        raise DataError(f"{path}: field '{_FORMAT_KEY}' is {name[:40]!r}, expected {FORMAT_NAME!r}")
+    version = int(_read_field(zf, members, path, "format_version"))
     if version != FORMAT_VERSION:
         raise DataError(
             f"{path}: field 'format_version' is {version}, this moma reads version {FORMAT_VERSION}"
             + (" (written by a newer moma: upgrade)" if version > FORMAT_VERSION else "")
         )
-    try:
-        header = json.loads(str(_read(archive, path, "header")))
-        metas = json.loads(str(_read(archive, path, "meta")))
-    except json.JSONDecodeError as err:
-        raise DataError(f"{path}: field 'header' or 'meta' is not valid JSON ({err})") from None
-    obs, obs_len = _read(archive, path, "obs"), _read(archive, path, "obs_lengths")
-    acts, lengths = _read(archive, path, "acts"), _read(archive, path, "lengths")
-    rewards, has_rewards = _read(archive, path, "rewards"), _read(archive, path, "has_rewards")
-    terminated, truncated = _read(archive, path, "terminated"), _read(archive, path, "truncated")
+    header = _json_field(zf, members, path, "header", dict)
+    env_id, dataset_meta = header.get("env_id"), header.get("meta")
+    if env_id is not None and not isinstance(env_id, str):
+        raise DataError(f"{path}: field 'header': 'env_id' must be a string or null, got {_json_type(env_id)}")
+    if dataset_meta is not None and not isinstance(dataset_meta, dict):
+        raise DataError(f"{path}: field 'header': 'meta' must be an object or null, got {_json_type(dataset_meta)}")
+    metas = _json_field(zf, members, path, "meta", list)
+
+    lengths = _read_field(zf, members, path, "lengths").astype(np.int64)
     n = len(lengths)
-    for name, arr, total in (("obs", obs, obs_len.sum()), ("acts", acts, lengths.sum()), ("rewards", rewards, lengths.sum())):
-        if len(arr) != total:
-            raise DataError(f"{path}: field '{name}' has {len(arr)} rows, the lengths say {int(total)}")
-    for name, arr in (("obs_lengths", obs_len), ("has_rewards", has_rewards), ("terminated", terminated), ("truncated", truncated), ("meta", metas)):
+    if n == 0:
+        raise DataError(f"{path}: field 'lengths' is empty: a dataset needs at least one trajectory")
+    small = {key: _read_field(zf, members, path, key) for key in ("obs_lengths", "has_rewards", "terminated", "truncated")}
+    small["meta"] = metas
+    for key, arr in small.items():
         if len(arr) != n:
-            raise DataError(f"{path}: field '{name}' has {len(arr)} entries for {n} trajectories")
+            raise DataError(f"{path}: field '{key}' has {len(arr)} entries for {n} trajectories")
+    obs_len = small["obs_lengths"].astype(np.int64)
+    big = {key: _declared(zf, members, path, key) for key in ("obs", "acts", "rewards")}
+    if lengths.min() < 1:
+        i = int(np.argmin(lengths))
+        raise DataError(f"{path}, trajectory {i}: field 'lengths' is {int(lengths[i])}, expected at least 1 step")
+    bad = np.flatnonzero((obs_len != lengths) & (obs_len != lengths + 1))
+    if bad.size:
+        i = int(bad[0])
+        raise DataError(
+            f"{path}, trajectory {i}: field 'obs_lengths' is {int(obs_len[i])}, expected "
+            f"{int(lengths[i])} or {int(lengths[i]) + 1} for {int(lengths[i])} steps"
+        )
+    # Python integers: a sum of int64 lengths could wrap around and match a small array
+    steps, n_obs = sum(int(x) for x in lengths), sum(int(x) for x in obs_len)
+    for key, total in (("obs", n_obs), ("acts", steps), ("rewards", steps)):
+        if big[key].shape[0] != total:
+            raise DataError(f"{path}: field '{key}' has {big[key].shape[0]} rows, the lengths say {total}")
+    obs, acts, rewards = (_load(zf, path, big[key]) for key in ("obs", "acts", "rewards"))
+    has_rewards, terminated, truncated = small["has_rewards"], small["terminated"], small["truncated"]
+    if env_id is not None:
+        _warn_if_unknown(env_id, path)
     obs_off = np.concatenate([[0], np.cumsum(obs_len)])
     act_off = np.concatenate([[0], np.cumsum(lengths)])
     trajs = []
     for i in range(n):
+        if not isinstance(metas[i], dict):
+            raise DataError(f"{path}, trajectory {i}: field 'meta': expected a JSON object, got {_json_type(metas[i])}")
         meta = dict(metas[i])
         meta["source"], meta["index"] = str(path), i
         trajs.append(
@@ -183,7 +351,25 @@ def _read_moma(archive, path: Path) -> Dataset:
                 meta=meta,
             )
         )
-    return Dataset(trajs, source=str(path), env_id=header.get("env_id"), meta=header.get("meta") or {})
+    return Dataset(trajs, source=str(path), env_id=env_id, meta=dataset_meta or {})
+
+
+def _warn_if_unknown(env_id: str, path: Path) -> None:
+    """A header may name an environment this machine does not have: say so, but load the data."""
+    import gymnasium as gym
+
+    from moma.envs import env_info, register_moma_envs
+
+    if env_info(env_id) is not None:
+        return
+    register_moma_envs()
+    if env_id not in gym.registry:
+        warnings.warn(
+            f"{path}: field 'header' names env_id {env_id!r}, which neither moma nor Gymnasium knows; "
+            "the demonstrations load, but cannot be checked against it or rolled out in it",
+            UserWarning,
+            stacklevel=4,  # the caller of load_demos
+        )
 
 
 def _read_paper(archive, path: Path) -> Dataset:

@@ -133,9 +133,9 @@ def check_against_spaces(
 ) -> None:
     """Raise ``DataError`` when a trajectory does not fit an environment's spaces.
 
-    Checks the observation shape, the action shape, and for discrete actions that every action
-    lies in range. Continuous actions outside the Box bounds are allowed (experts often emit
-    unclipped actions) but must have the right shape.
+    Checks the observation shape, the action shape, that discrete actions and discrete states lie
+    in range, and that continuous actions lie within the Box's finite bounds, up to
+    ``BOUND_TOLERANCE`` (float rounding: an action of 1.0000001 on [-1, 1] is the bound).
     """
     import gymnasium as gym
 
@@ -150,6 +150,7 @@ def check_against_spaces(
     elif isinstance(observation_space, gym.spaces.Discrete):
         if traj.obs.ndim != 1:
             raise DataError(f"{where}field 'obs': expected integer states (shape (T,)), got {traj.obs.shape}")
+        _check_discrete(traj.obs, observation_space, "obs", "state", where)
     if isinstance(action_space, gym.spaces.Discrete):
         acts = traj.acts
         if acts.ndim != 1 or not np.issubdtype(acts.dtype, np.integer):
@@ -160,13 +161,7 @@ def check_against_spaces(
                     f"{where}field 'acts': expected integer actions of shape (T,) for {action_space}, "
                     f"got {traj.acts.dtype} of shape {traj.acts.shape}"
                 )
-        lo, hi = int(action_space.start), int(action_space.start + action_space.n - 1)
-        bad = np.flatnonzero((acts < lo) | (acts > hi))
-        if bad.size:
-            raise DataError(
-                f"{where}field 'acts': discrete action {int(acts[bad[0]])} at step {int(bad[0])} is out of "
-                f"range, expected {lo}..{hi}"
-            )
+        _check_discrete(acts, action_space, "acts", "action", where)
     elif isinstance(action_space, gym.spaces.Box):
         expected = tuple(action_space.shape)
         if tuple(traj.acts.shape[1:]) != expected:
@@ -174,4 +169,38 @@ def check_against_spaces(
                 f"{where}field 'acts': expected actions of shape {expected} for this environment, "
                 f"got {tuple(traj.acts.shape[1:])}"
             )
+        _check_bounds(traj.acts, action_space, where)
+
+
+#: How far past a Box bound a continuous action may lie (relative to the bound, at least 1e-5):
+#: float32 rounding of a squashed action, never a value the environment would not take.
+BOUND_TOLERANCE = 1e-5
+
+
+def _check_discrete(values: np.ndarray, space, name: str, what: str, where: str) -> None:
+    lo, hi = int(space.start), int(space.start + space.n - 1)
+    bad = np.flatnonzero((values < lo) | (values > hi))
+    if bad.size:
+        raise DataError(
+            f"{where}field '{name}': discrete {what} {int(values[bad[0]])} at step {int(bad[0])} is out of "
+            f"range, expected {lo}..{hi}"
+        )
+
+
+def _check_bounds(acts: np.ndarray, space, where: str) -> None:
+    low = np.broadcast_to(np.asarray(space.low, dtype=np.float64), space.shape)
+    high = np.broadcast_to(np.asarray(space.high, dtype=np.float64), space.shape)
+    values = acts.astype(np.float64)
+    below = values < low - BOUND_TOLERANCE * np.maximum(1.0, np.abs(low))
+    above = values > high + BOUND_TOLERANCE * np.maximum(1.0, np.abs(high))
+    bad = np.argwhere(below | above)
+    if len(bad):
+        step, element = int(bad[0][0]), tuple(int(b) for b in bad[0][1:])
+        value = float(values[tuple(bad[0])])
+        side = f"below the low bound {low[element]:g}" if below[tuple(bad[0])] else f"above the high bound {high[element]:g}"
+        raise DataError(
+            f"{where}field 'acts': action {value:g} at step {step}"
+            + (f", element {element}" if element else "")
+            + f" is {side} of the action space [{low[element]:g}, {high[element]:g}]"
+        )
 
