@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from moma.experiments.registry import FigureSpec, register_figure
 from moma.experiments.spec import RunSpec
-from moma.paths import paper_experts_dir
+from moma.paths import paper_experts_dir, released_pin
 
 #: Where the paper's demonstrations live (the authors' release; MOMA_PAPER_EXPERTS overrides it).
 #: The path is part of each run's id: a store made elsewhere is recognised when the path matches.
@@ -65,6 +65,12 @@ def _demos(env: str) -> str:
     return f"{PAPER_DATA}/{env}/demos.npz"
 
 
+def _release(env: str) -> str | bool:
+    """The ``trusted`` of a run on the authors' demos.npz (pickled objects): the release's SHA-256,
+    so that only that exact file is unpickled, whatever else is found at the same path."""
+    return released_pin(f"{env}/demos.npz") or False
+
+
 def _grid(algorithms, envs, sizes, seeds, scale, extra=None):
     """Runs over algorithms x envs x sizes x seeds; ``extra(algorithm, env)`` adds overrides."""
     specs = []
@@ -75,9 +81,9 @@ def _grid(algorithms, envs, sizes, seeds, scale, extra=None):
                 overrides.update(extra(algorithm, env))
             for n in sizes(env):
                 for seed in seeds:
-                    # demos.npz holds pickled objects: trusted, since it is the authors' release.
                     specs.append(RunSpec(algorithm, env, seed=seed, data=_demos(env) if n else None,
-                                         n_trajectories=n, overrides=overrides, trusted=n is not None))
+                                         n_trajectories=n, overrides=overrides,
+                                         trusted=_release(env) if n is not None else False))
     return specs
 
 
@@ -139,7 +145,7 @@ def _adril_sampling_runs(scale: str) -> list[RunSpec]:
         overrides = {"sampling": sampling, **(_QUICK["adril"] if scale == "quick" else {})}
         for seed in range(5 if scale == "paper" else 2):
             specs.append(RunSpec("adril", ANT, seed=seed, data=_demos(ANT), n_trajectories=20,
-                                 overrides=overrides, trusted=True))
+                                 overrides=overrides, trusted=_release(ANT)))
     return specs
 
 
