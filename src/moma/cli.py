@@ -24,7 +24,7 @@ _REGISTRARS = [
     "moma.data.cli",
     "moma.tabular.cli",
     "moma.experiments.cli",
-    "moma.algorithms.cli",
+    "moma.experiments.train_cli",
     "moma.demo",
 ]
 

@@ -28,9 +28,9 @@ EXPERT_STEPS = 60_000  # enough for PPO with RL Zoo's settings to reach 500 on C
 # returning markdown. A module that does not exist yet is skipped with a note.
 SECTIONS: dict[str, tuple[str, str]] = {
     "forest": ("forest navigation", "moma.demo:forest_section"),
-    "offline": ("offline imitation", "moma.algorithms.offline_demo:section"),
-    "online": ("online imitation", "moma.algorithms.online_demo:section"),
-    "interactive": ("interactive imitation", "moma.algorithms.interactive_demo:section"),
+    "offline": ("offline imitation", "moma.demo_offline:section"),
+    "online": ("online imitation", "moma.demo_online:section"),
+    "interactive": ("interactive imitation", "moma.demo_interactive:section"),
     "bounds": ("the bounds of Table 1", "moma.demo:bounds_section"),
 }
 

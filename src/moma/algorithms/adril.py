@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 
 from moma.algorithms.online import OffPolicyConfig, OnlineLearner, check_offpolicy_config, expert_rows, make_offpolicy_learner
+from moma.config import field
 from moma.errors import ConfigError
 from moma.game.online import WEIGHTINGS
 
@@ -37,16 +38,17 @@ NAME = "adril"
 class Config(OffPolicyConfig):
     """AdRIL's settings: Table 10 (SAC's are those of ``OffPolicyConfig``)."""
 
-    sampling: str = "standard"  # C.3: standard sampling (HalfCheetah); "balanced" for Ant (Figure 7)
-    f_update_freq: int = 1250  # Table 10: environment steps per round (reward recomputation)
-    # The authors' Bullet loop: SB3's learn(1250) once per round (module docstring; their other
-    # envs restart every 25,000); keep it equal to f_update_freq. None: one decay over the run.
-    restart_every: int | None = 1250
-    weighting: str = "count"  # "count": equation (5); "rounds": the authors' code (expert 1, past -1/k)
-    reward_scale: float | None = None  # factor on the rewards; None: |D_E| (expert rows get 1)
-    kernel: str = "indicator"  # "indicator" (equation 5 as run in the paper) or "gaussian" (B.2)
-    bandwidth: float = 1.0  # Gaussian kernel width on expert-normalised (s, a)
-    n_centres: int = 1024  # Gaussian kernel: sampled rows per side for the kernel means
+    sampling: str = field("standard", "C.3: standard sampling (HalfCheetah); \"balanced\" for Ant (Figure 7)")
+    f_update_freq: int = field(1250, "Table 10: environment steps per round (reward recomputation)")
+    restart_every: int | None = field(1250, "the authors' Bullet loop: SB3's learn(1250) once per round (their other envs: every 25,000); keep it equal to f_update_freq; none: one decay over the run")
+    weighting: str = field("count", "\"count\": equation (5); \"rounds\": the authors' code (expert 1, past -1/k)")
+    reward_scale: float | None = field(None, "factor on the rewards; None: |D_E| (expert rows get 1)")
+    kernel: str = field("indicator", "\"indicator\" (equation 5 as run in the paper) or \"gaussian\" (B.2)")
+    bandwidth: float = field(1.0, "Gaussian kernel width on expert-normalised (s, a)")
+    n_centres: int = field(1024, "Gaussian kernel: sampled rows per side for the kernel means")
+
+    def __post_init__(self):
+        check_config(self)
 
 
 def check_config(cfg: Config) -> None:

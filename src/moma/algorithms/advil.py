@@ -70,6 +70,9 @@ class Config:
     checkpoint_every: int = field(5_000, "checkpoint every this many updates (for resume)")
     progress: bool = field(True, "draw a progress bar")
 
+    def __post_init__(self):
+        O.check_offline_config(self, NAME)
+
 
 class AdVILStack:
     """S stacked AdVIL learners (one per seed) on one dataset."""

@@ -46,6 +46,9 @@ class Config:
     checkpoint_every: int = field(10_000, "checkpoint every this many updates (for resume)")
     progress: bool = field(True, "draw a progress bar")
 
+    def __post_init__(self):
+        O.check_offline_config(self, NAME)
+
 
 class BCStack:
     """S stacked behavioural-cloning learners (one per seed) on one dataset."""

@@ -26,6 +26,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from moma.algorithms.online import OnlineLearner, make_sb3_vec_env
+from moma.config import field
 from moma.errors import ConfigError
 from moma.game.online import gail_discriminator_loss, gail_reward
 from moma.nets import mlp
@@ -37,30 +38,29 @@ NAME = "gail"
 class Config:
     """GAIL's settings: Table 8 and what the authors' code (imitation + SB3 PPO) left at defaults."""
 
-    total_timesteps: int = 500_000  # environment steps (C.2: online learners train for 500k)
-    n_trajectories: int = 5  # expert trajectories when the spec names none (C.2: 5 for HalfCheetah)
-    eval_freq: int = 25_000  # environment steps between evaluations
-    eval_episodes: int = 10  # C.2: 10 trajectories per point
-    n_steps: int = 1024  # Table 8: PPO steps per env copy per rollout
-    n_envs: int = 8  # the authors' code: make_vec_env(env, n_envs=8)
-    expert_batch_size: int = 32  # Table 8: expert pairs per discriminator batch
-    disc_updates_per_round: int = 2  # imitation's default n_disc_updates_per_round, as the authors ran it
-    disc_hidden: tuple[int, ...] = (256, 256)  # the authors' code: ActObsMLP hid_sizes=(256, 256)
-    disc_learning_rate: float = 1e-3  # imitation's default (Adam's default learning rate)
-    hidden: tuple[int, ...] = (256, 256)  # the authors' code: PPO net_arch=[256, 256]
-    discrete_hidden: tuple[int, ...] = (64, 64)  # the authors' code: 64 x 64 for discrete tasks
-    learning_rate: float = 3e-4  # SB3's PPO default
-    batch_size: int = 64  # SB3's PPO default
-    n_epochs: int = 10  # SB3's PPO default
-    gamma: float = 0.99  # SB3's PPO default
-    gae_lambda: float = 0.95  # SB3's PPO default
-    ent_coef: float = 0.0  # SB3's PPO default
+    total_timesteps: int = field(500_000, "environment steps (C.2: online learners train for 500k)")
+    n_trajectories: int = field(5, "expert trajectories when the spec names none (C.2: 5 for HalfCheetah)")
+    eval_freq: int = field(25_000, "environment steps between evaluations")
+    eval_episodes: int = field(10, "C.2: 10 trajectories per point")
+    n_steps: int = field(1024, "Table 8: PPO steps per env copy per rollout")
+    n_envs: int = field(8, "the authors' code: make_vec_env(env, n_envs=8)")
+    expert_batch_size: int = field(32, "Table 8: expert pairs per discriminator batch")
+    disc_updates_per_round: int = field(2, "imitation's default n_disc_updates_per_round, as the authors ran it")
+    disc_hidden: tuple[int, ...] = field((256, 256), "the authors' code: ActObsMLP hid_sizes=(256, 256)")
+    disc_learning_rate: float = field(1e-3, "imitation's default (Adam's default learning rate)")
+    hidden: tuple[int, ...] = field((256, 256), "the authors' code: PPO net_arch=[256, 256]")
+    discrete_hidden: tuple[int, ...] = field((64, 64), "the authors' code: 64 x 64 for discrete tasks")
+    learning_rate: float = field(3e-4, "SB3's PPO default")
+    batch_size: int = field(64, "SB3's PPO default")
+    n_epochs: int = field(10, "SB3's PPO default")
+    gamma: float = field(0.99, "SB3's PPO default")
+    gae_lambda: float = field(0.95, "SB3's PPO default")
+    ent_coef: float = field(0.0, "SB3's PPO default")
 
-
-def check_config(cfg: Config) -> None:
-    for name in ("total_timesteps", "eval_freq", "eval_episodes", "n_steps", "n_envs", "expert_batch_size", "disc_updates_per_round", "batch_size", "n_epochs"):
-        if getattr(cfg, name) < 1:
-            raise ConfigError(f"{name} must be at least 1, got {getattr(cfg, name)}")
+    def __post_init__(self):
+        for name in ("total_timesteps", "eval_freq", "eval_episodes", "n_steps", "n_envs", "expert_batch_size", "disc_updates_per_round", "batch_size", "n_epochs"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"gail: {name} must be at least 1, got {getattr(self, name)}")
 
 
 class Discriminator(torch.nn.Module):
@@ -193,7 +193,6 @@ class GAIL(OnlineLearner):
         from stable_baselines3 import PPO
 
         cfg = self.config
-        check_config(cfg)
         gail = GAILState(cfg, self.demos, self.observation_space, self.action_space, self.seed)
         venv = GAILRewardWrapper(make_sb3_vec_env(self.env_id, cfg.n_envs), gail.disc)
         gail.wrapper = venv

@@ -16,16 +16,13 @@ the paper's expert 8 (``info["full_obs"]``); rounds keep both (``RoundData.full_
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import time
 import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable, Protocol, runtime_checkable
 
-import gymnasium as gym
 import numpy as np
 import torch
 

@@ -42,6 +42,27 @@ from moma.training.learner import CallbackList, Learner
 log = logging.getLogger(__name__)
 
 
+def check_offline_config(cfg: Any, name: str) -> None:
+    """The ranges every offline Config shares, in one place (each Config's ``__post_init__`` calls it)."""
+    def need(ok: bool, field_name: str, expected: str) -> None:
+        if not ok:
+            raise ConfigError(f"{name}: {field_name} must be {expected}, got {getattr(cfg, field_name)!r}")
+
+    need(cfg.steps >= 1, "steps", "at least 1")
+    need(cfg.batch_size >= 1, "batch_size", "at least 1")
+    for f in dataclasses.fields(cfg):
+        if f.name.startswith("lr"):
+            need(getattr(cfg, f.name) > 0, f.name, "positive")
+        if f.name.startswith("hidden"):
+            need(len(getattr(cfg, f.name)) >= 1 and all(h >= 1 for h in getattr(cfg, f.name)), f.name, "a list of positive sizes")
+    need(cfg.log_every >= 1, "log_every", "at least 1")
+    need(cfg.eval_every >= 0, "eval_every", "at least 0 (0: only at the end)")
+    need(cfg.eval_episodes >= 1, "eval_episodes", "at least 1")
+    need(cfg.checkpoint_every >= 0, "checkpoint_every", "at least 0 (0: never)")
+    need(cfg.eval_seed >= 0, "eval_seed", "at least 0")
+    need(cfg.normalize_eps >= 0, "normalize_eps", "at least 0")
+
+
 # -- data ----------------------------------------------------------------------------------------
 
 

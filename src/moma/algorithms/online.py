@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import dataclasses
 import random
-import sys
 import time
 from typing import Any, Callable
 
@@ -44,6 +43,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import get_device
 
+from moma.config import field
 from moma.errors import ConfigError, DataError
 from moma.seeding import boundary_seed, restart_seed
 from moma.training.learner import Learner
@@ -66,38 +66,41 @@ class OffPolicyConfig:
     """Settings shared by SQIL and AdRIL: SAC for continuous actions (Tables 9 and 10), soft
     Q-learning (DQN with a Boltzmann policy) for discrete ones (the authors' SQLPolicy)."""
 
-    total_timesteps: int = 500_000  # environment steps (C.2: online learners train for 500k)
-    n_trajectories: int = 5  # expert trajectories when the spec names none (C.2: 5 for HalfCheetah)
-    sampling: str = "balanced"  # "standard" (uniform over all rows) or "balanced" (expert_fraction)
-    expert_fraction: float = 0.5  # share of each batch drawn from expert rows when balanced
-    eval_freq: int = 25_000  # environment steps between evaluations (the paper's curves)
-    eval_episodes: int = 10  # C.2: "we average the cumulative reward of 10 trajectories"
+    def __post_init__(self):
+        check_offpolicy_config(self)
+
+    total_timesteps: int = field(500_000, "environment steps (C.2: online learners train for 500k)")
+    n_trajectories: int = field(5, "expert trajectories when the spec names none (C.2: 5 for HalfCheetah)")
+    sampling: str = field("balanced", "\"standard\" (uniform over all rows) or \"balanced\" (expert_fraction)")
+    expert_fraction: float = field(0.5, "share of each batch drawn from expert rows when balanced")
+    eval_freq: int = field(25_000, "environment steps between evaluations (the paper's curves)")
+    eval_episodes: int = field(10, "C.2: \"we average the cumulative reward of 10 trajectories\"")
     # SAC (continuous actions)
-    gamma: float = 0.98  # Tables 9 and 10
-    tau: float = 0.02  # Tables 9 and 10
-    train_freq: int = 64  # Tables 9 and 10
-    gradient_steps: int = 64  # Tables 9 and 10
-    learning_rate: float = 7.3e-4  # Tables 9 and 10: linear schedule from 7.3e-4
-    lr_schedule: str = "linear"  # "linear" (to 0 at total_timesteps, or at each restart) or "constant"
+    gamma: float = field(0.98, "Tables 9 and 10")
+    tau: float = field(0.02, "Tables 9 and 10")
+    train_freq: int = field(64, "Tables 9 and 10")
+    gradient_steps: int = field(64, "Tables 9 and 10")
+    learning_rate: float = field(7.3e-4, "Tables 9 and 10: linear schedule from 7.3e-4")
+    lr_schedule: str = field("linear", "\"linear\" (to 0 at total_timesteps, or at each restart) or \"constant\"")
     # None: one SB3 learn() call for the whole run. N: what the authors' code does, which calls
     # learn() anew every N env steps (AdRIL: 1250, one round; SQIL: 25,000, one evaluation): each
     # call restarts the linear schedule from learning_rate, resets the envs and takes
     # learning_starts random-action steps without updates (``RestartCallback``).
     restart_every: int | None = None
-    hidden: tuple[int, ...] = (256, 256)  # C.2: 256 x 2 ReLU for every learner
-    batch_size: int = 256  # SB3's SAC default (the authors kept it)
-    buffer_size: int = 1_000_000  # SB3's default (the authors kept it); learner rows only
-    learning_starts: int = 100  # SB3's default (the authors kept it)
-    ent_coef: str = "auto"  # the authors' code: ent_coef='auto'
+    hidden: tuple[int, ...] = field((256, 256), "C.2: 256 x 2 ReLU for every learner")
+    batch_size: int = field(256, "SB3's SAC default (the authors kept it)")
+    buffer_size: int = field(1_000_000, "SB3's default (the authors kept it); learner rows only")
+    learning_starts: int = field(100, "SB3's default (the authors kept it)")
+    ent_coef: str = field("auto", "the authors' code: ent_coef='auto'")
     # soft Q-learning (discrete actions): SB3's DQN defaults with the authors' changes
-    discrete_hidden: tuple[int, ...] = (64, 64)  # the authors' code: net_arch=[64, 64]
-    dqn_learning_rate: float = 1e-4  # SB3's DQN default
-    dqn_gamma: float = 0.99  # SB3's DQN default (the authors did not change it)
-    dqn_batch_size: int = 32  # SB3's DQN default
-    dqn_train_freq: int = 4  # SB3's DQN default
-    dqn_target_update_interval: int = 10_000  # SB3's DQN default
-    dqn_learning_starts: int = 1  # the authors' code: learning_starts=1
-    temperature: float = 1.0  # Boltzmann policy: pi(a|s) proportional to exp(Q(s, a) / temperature)
+    discrete_hidden: tuple[int, ...] = field((64, 64), "the authors' code: net_arch=[64, 64]")
+    dqn_learning_rate: float = field(1e-4, "SB3's DQN default")
+    dqn_gamma: float = field(0.99, "SB3's DQN default (the authors did not change it)")
+    dqn_batch_size: int = field(32, "SB3's DQN default")
+    dqn_train_freq: int = field(4, "SB3's DQN default")
+    dqn_target_update_interval: int = field(10_000, "SB3's DQN default")
+    dqn_learning_starts: int = field(1, "the authors' code: learning_starts=1")
+    temperature: float = field(1.0, "Boltzmann policy: pi(a|s) proportional to exp(Q(s, a) / temperature)")
 
 
 def check_offpolicy_config(cfg: OffPolicyConfig) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from moma.config import field
 from moma.algorithms.online import OffPolicyConfig, OnlineLearner, check_offpolicy_config, expert_rows, make_offpolicy_learner
 
 NAME = "sqil"
@@ -21,7 +22,7 @@ NAME = "sqil"
 class Config(OffPolicyConfig):
     """SQIL's settings: Table 9 (in ``OffPolicyConfig``) with balanced sampling (Reddy et al.)."""
 
-    sampling: str = "balanced"  # Reddy et al.: half expert, half learner rows in every batch
+    sampling: str = field("balanced", "Reddy et al.: half expert, half learner rows in every batch")
 
 
 def buffer_kwargs(cfg: Config, expert) -> dict:

@@ -67,6 +67,9 @@ class Config:
     checkpoint_every: int = field(10_000, "checkpoint every this many updates (for resume)")
     progress: bool = field(True, "draw a progress bar")
 
+    def __post_init__(self):
+        O.check_offline_config(self, NAME)
+
 
 class _Reverse(torch.autograd.Function):
     """Identity forward, negated gradient backward: the policy ascends what nu descends."""

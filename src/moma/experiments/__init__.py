@@ -10,8 +10,8 @@ writes the report; ``moma reproduce FIGURE`` and ``moma report DIR`` do both fro
 The trainer contract (what an algorithm provides to be swept)
 -------------------------------------------------------------
 A trainer is a top-level function ``train_run(spec: RunSpec, ctx: RunContext) -> dict[str,
-float]``, registered by its import path: ``register_trainer("bc", "moma.algorithms.bc:train_run")``
-(the paper's algorithms are pre-registered at ``moma.algorithms.<name>:train_run``; workers import
+float]``, registered by its import path: ``register_trainer("mine", "mypackage.trainers:train_run")``
+(the paper's algorithms are pre-registered at ``moma.experiments.trainers:train_run``, which builds their learners through the public API; workers import
 the path themselves). It must:
 
 1. Take every hyperparameter from ``cfg = ctx.config(Config())``: the spec's overrides applied to

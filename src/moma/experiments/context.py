@@ -10,7 +10,7 @@ from typing import Any, Mapping, TypeVar
 from moma.errors import ConfigError
 from moma.experiments.spec import RunSpec
 from moma.logging import MetricsLogger
-from moma.training.run import RunFolder, load_checkpoint_file  # noqa: F401  (the runner's)
+from moma.training.run import RunFolder, load_checkpoint_file  # noqa: F401  (re-exported for the runner)
 
 C = TypeVar("C")
 

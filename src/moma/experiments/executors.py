@@ -15,7 +15,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable
 
 from moma.errors import ConfigError, MomaError
-from moma.experiments.runner import execute_job, record_lost
+from moma.experiments.jobs import execute_job, record_lost
 from moma.experiments.store import Store
 
 Outcome = dict[str, Any]

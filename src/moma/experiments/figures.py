@@ -14,7 +14,15 @@ numbers read from the plots are marked as such in ``paper_note``.
 
 from __future__ import annotations
 
-from moma.experiments.registry import FigureSpec, register_figure
+from moma.experiments.spec import FigureSpec
+
+#: The paper's figures (and the toy ones), registered by ``moma.experiments.registry`` when first asked for.
+BUILTIN: list[FigureSpec] = []
+
+
+def register_figure(name: str, figure: FigureSpec) -> None:
+    assert name == figure.name
+    BUILTIN.append(figure)
 from moma.experiments.spec import RunSpec
 from moma.paths import paper_experts_dir, released_pin
 

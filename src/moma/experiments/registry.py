@@ -3,32 +3,23 @@
 A trainer is registered as a ``"module:function"`` string and imported only when a run needs it,
 in whichever process runs it (the sweep sends the string, not the function, to pool and Ray
 workers, so a trainer registered at run time in the driver works there too). The paper's
-algorithms have their expected homes declared below; until a module exists, its figures say which
-part of moma will add it. See ``moma.experiments`` for the trainer contract.
+algorithms all train through ``moma.experiments.trainers``. See ``moma.experiments`` for the
+trainer contract.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
-from typing import Callable, Literal, Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 from moma.errors import ConfigError, MomaError
-from moma.experiments.spec import RunSpec
+from moma.experiments.spec import CURVE_AXES, SCALES, X_AXES, FigureSpec, RunSpec, Scale  # noqa: F401  (re-exported)
 
 TrainerFn = Callable[..., Mapping[str, float]]
-Scale = Literal["quick", "paper"]
-SCALES: tuple[str, ...] = ("quick", "paper")
-#: x axes of a figure. "n_trajectories" and "horizon" read x from the spec (n_trajectories, or
-#: overrides["horizon"]) and y from each run's last evaluation; "env_steps" and "rounds" plot the
-#: whole curve of evaluation points.
-X_AXES = ("n_trajectories", "env_steps", "rounds", "horizon")
-CURVE_AXES = ("env_steps", "rounds")
 
 
 class TrainerNotAvailable(MomaError):
-    """A figure needs a trainer whose module is not written (or not importable) yet."""
-
+    """A figure needs a trainer whose module is not importable."""
 
 # Every algorithm of moma.algorithms trains through one trainer (the public API beneath it).
 _TRAINERS: dict[str, str] = {"toy": "moma.experiments.toy:train_run", "bounds": "moma.tabular.bounds:train_run"}
@@ -124,61 +115,6 @@ def check_trainers(names: Sequence[str], what: str) -> None:
 # Figures
 
 
-@dataclasses.dataclass(frozen=True)
-class FigureSpec:
-    """One figure of the paper: how to build its runs and how to draw them.
-
-    name: the ``moma reproduce`` name.
-    title: the plot title; description: one paragraph for the report.
-    build_runs: scale ("quick" or "paper") -> the RunSpecs of the sweep.
-    x_axis: one of ``X_AXES``; y_label: the y axis label.
-    y_key: a key of the runs' final metrics to plot; None means the mean return of the last
-        evaluation point (``ctx.record_eval``); curve figures always plot the evaluation points.
-    expert: env -> the expert's return, the dashed line (absent: no line).
-    paper: (env, line, x) -> the value the paper reports or shows at that point.
-    paper_note: where the paper values come from (how exact they are).
-    estimate_s: (spec, scale) -> seconds one run takes on this machine, before any is measured.
-    line: spec -> the legend entry of its curve (default: the algorithm).
-    """
-
-    name: str
-    title: str
-    build_runs: Callable[[str], list[RunSpec]]
-    x_axis: str
-    estimate_s: Callable[[RunSpec, str], float]
-    description: str = ""
-    y_label: str = "J(π)"
-    y_key: str | None = None
-    expert: Mapping[str, float] = dataclasses.field(default_factory=dict)
-    paper: Mapping[tuple[str, str, float], float] = dataclasses.field(default_factory=dict)
-    paper_note: str = ""
-    line: Callable[[RunSpec], str] = lambda spec: spec.algorithm
-
-    def __post_init__(self) -> None:
-        if self.x_axis not in X_AXES:
-            raise ConfigError(f"figure {self.name!r}: x_axis must be one of {X_AXES}")
-
-    def runs(self, scale: str) -> list[RunSpec]:
-        if scale not in SCALES:
-            raise ConfigError(f"scale must be one of {SCALES}, got {scale!r}")
-        specs = self.build_runs(scale)
-        ids = [s.run_id for s in specs]
-        if len(set(ids)) != len(ids):
-            raise ConfigError(f"figure {self.name!r} ({scale}) repeats a run")
-        return specs
-
-    def trainers(self, scale: str = "paper") -> list[str]:
-        return list(dict.fromkeys(s.algorithm for s in self.build_runs(scale)))
-
-    def x_of(self, spec: RunSpec) -> float | None:
-        """x of a run for the point figures (None for curve figures)."""
-        if self.x_axis == "n_trajectories":
-            return spec.n_trajectories
-        if self.x_axis == "horizon":
-            return spec.overrides.get("horizon")
-        return None
-
-
 _FIGURES: dict[str, FigureSpec] = {}
 
 
@@ -202,4 +138,7 @@ def figure_names() -> list[str]:
 
 
 def _load_builtin_figures() -> None:
-    import moma.experiments.figures  # noqa: F401  (registers the paper's figures on import)
+    from moma.experiments.figures import BUILTIN
+
+    for figure in BUILTIN:
+        _FIGURES.setdefault(figure.name, figure)

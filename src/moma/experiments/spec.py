@@ -14,7 +14,7 @@ import hashlib
 import json
 import math
 import re
-from typing import Any, Mapping
+from typing import Any, Callable, Literal, Mapping
 
 from moma.errors import ConfigError
 
@@ -121,3 +121,68 @@ def _check_json(where: str, value: Any) -> None:
             _check_json(f"{where}.{key}", item)
         return
     raise ConfigError(f"{where}: {type(value).__name__} is not a JSON value")
+
+
+Scale = Literal["quick", "paper"]
+SCALES: tuple[str, ...] = ("quick", "paper")
+#: x axes of a figure. "n_trajectories" and "horizon" read x from the spec (n_trajectories, or
+#: overrides["horizon"]) and y from each run's last evaluation; "env_steps" and "rounds" plot the
+#: whole curve of evaluation points.
+X_AXES = ("n_trajectories", "env_steps", "rounds", "horizon")
+CURVE_AXES = ("env_steps", "rounds")
+
+
+
+@dataclasses.dataclass(frozen=True)
+class FigureSpec:
+    """One figure of the paper: how to build its runs and how to draw them.
+
+    name: the ``moma reproduce`` name.
+    title: the plot title; description: one paragraph for the report.
+    build_runs: scale ("quick" or "paper") -> the RunSpecs of the sweep.
+    x_axis: one of ``X_AXES``; y_label: the y axis label.
+    y_key: a key of the runs' final metrics to plot; None means the mean return of the last
+        evaluation point (``ctx.record_eval``); curve figures always plot the evaluation points.
+    expert: env -> the expert's return, the dashed line (absent: no line).
+    paper: (env, line, x) -> the value the paper reports or shows at that point.
+    paper_note: where the paper values come from (how exact they are).
+    estimate_s: (spec, scale) -> seconds one run takes on this machine, before any is measured.
+    line: spec -> the legend entry of its curve (default: the algorithm).
+    """
+
+    name: str
+    title: str
+    build_runs: Callable[[str], list[RunSpec]]
+    x_axis: str
+    estimate_s: Callable[[RunSpec, str], float]
+    description: str = ""
+    y_label: str = "J(π)"
+    y_key: str | None = None
+    expert: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    paper: Mapping[tuple[str, str, float], float] = dataclasses.field(default_factory=dict)
+    paper_note: str = ""
+    line: Callable[[RunSpec], str] = lambda spec: spec.algorithm
+
+    def __post_init__(self) -> None:
+        if self.x_axis not in X_AXES:
+            raise ConfigError(f"figure {self.name!r}: x_axis must be one of {X_AXES}")
+
+    def runs(self, scale: str) -> list[RunSpec]:
+        if scale not in SCALES:
+            raise ConfigError(f"scale must be one of {SCALES}, got {scale!r}")
+        specs = self.build_runs(scale)
+        ids = [s.run_id for s in specs]
+        if len(set(ids)) != len(ids):
+            raise ConfigError(f"figure {self.name!r} ({scale}) repeats a run")
+        return specs
+
+    def trainers(self, scale: str = "paper") -> list[str]:
+        return list(dict.fromkeys(s.algorithm for s in self.build_runs(scale)))
+
+    def x_of(self, spec: RunSpec) -> float | None:
+        """x of a run for the point figures (None for curve figures)."""
+        if self.x_axis == "n_trajectories":
+            return spec.n_trajectories
+        if self.x_axis == "horizon":
+            return spec.overrides.get("horizon")
+        return None

@@ -8,7 +8,7 @@ E.1, mixed-moment value. Plug value moments into the reward payoff U_1. The PDL 
 
 and, with F_Q / 2T and F_V / 2T inside the per-step box [-1, 1] (Q_t depends on t, so this class
 must be per-step), J(pi_E) - J(pi) <= 4 T^2 sup_f U_1(pi, f): Lemma 9. Lemma 10's Omega(eps T)
-lower bound is the reward one ("verbatim"): ``mixed_value_row`` measures both on UNICYCLE.
+lower bound is the reward one ("verbatim"): ``moma.tabular.bounds.mixed_value_row`` measures both on UNICYCLE.
 
 E.2, reward + Q moments with lookahead T' (equations 6 and 7). Write W_t(s, a) for the sum of
 f over the T' steps t .. t+T'-1 plus g at step t+T' (terms past the horizon dropped), along a
@@ -80,30 +80,6 @@ def mixed_value_terms(mdp: TabularMDP, pi, pi_E) -> dict[str, float]:
         "pair_bound": 2.0 * max(abs(q_term), abs(v_term)),
         "lemma9_bound": 4.0 * mdp.T**2 * sup_u1,
     }
-
-
-def mixed_value_row(Ts, eps):
-    """The bounds table's E.1 row: U_1 with the per-step box class that Lemma 9 needs, on UNICYCLE.
-
-    Lemma 9 gives O(eps T^2) and Lemma 10 Omega(eps T), so Table 1's range of slopes is 1 to 2;
-    the row's bound column is Lemma 9's 4 T^2 k eps. (The class contains r, so the measured
-    worst gap is also under the reward bound T k eps and its slope is 1.)
-    """
-    from moma.tabular.bounds import Row, _slopes, worst_gap
-
-    Ts = np.asarray(Ts)
-    eps = np.atleast_1d(eps)
-    gaps = np.zeros((len(eps), len(Ts)))
-    bnds = np.zeros_like(gaps)
-    for b, T in enumerate(Ts):
-        con = C.unicycle(int(T))
-        cls = box_class(1.0, stationary=False)
-        k = payoff_scale(cls)
-        for a, e in enumerate(eps):
-            gaps[a, b] = worst_gap(1, con.mdp, con.expert, k * e, cls).gap
-            bnds[a, b] = 4.0 * T**2 * k * e
-    return Row(1, "UNICYCLE, mixed value (E.1)", "O(eps T^2) (Lemma 9), Omega(eps T) (Lemma 10)",
-               (1.0, 2.0), gaps, bnds, _slopes(Ts, gaps), "LP")
 
 
 # ---------------------------------------------------------------------------------------------

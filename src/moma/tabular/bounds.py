@@ -303,7 +303,7 @@ def run_bounds(
             probabilities saturate at 1 and the gap stops scaling with eps.
         H: recovery length of ``recoverable_mdp``.
         tolerance: how far a measured slope may be from Table 1's (the issue asks 0.15).
-        extra_rows: add Appendix E.1's mixed-moment value row (``appendix_e.mixed_value_row``).
+        extra_rows: add Appendix E.1's mixed-moment value row (``mixed_value_row``).
     """
     Ts = default_Ts() if Ts is None else np.asarray(sorted(set(int(T) for T in Ts)))
     eps = np.atleast_1d(np.asarray(eps, dtype=np.float64))
@@ -315,10 +315,8 @@ def run_bounds(
     rows = []
     for j, name, table1, expected in _spec(H):
         gaps, bnds, method = _sweep(j, builders[name], Ts, eps, bounds_class)
-        rows.append(Row(j, name, table1, expected, gaps, bnds, _slopes(Ts, gaps), method))
+        rows.append(Row(j, name, table1, expected, gaps, bnds, slopes(Ts, gaps), method))
     if extra_rows:
-        from moma.tabular.appendix_e import mixed_value_row
-
         rows.append(mixed_value_row(Ts, eps))
     return BoundsResult(Ts, eps, H, rows, tolerance)
 
@@ -339,12 +337,34 @@ def _sweep(j, build, Ts, eps, make_class):
     return gaps, bnds, method
 
 
-def _slopes(Ts, gaps) -> np.ndarray:
+def slopes(Ts, gaps) -> np.ndarray:
     return np.array([log_log_slope(Ts, g) if np.all(g > 0) else np.nan for g in gaps])
 
 
 # ---------------------------------------------------------------------------------------------
 # Reporting
+
+
+def mixed_value_row(Ts, eps):
+    """The bounds table's E.1 row: U_1 with the per-step box class that Lemma 9 needs, on UNICYCLE.
+
+    Lemma 9 gives O(eps T^2) and Lemma 10 Omega(eps T), so Table 1's range of slopes is 1 to 2;
+    the row's bound column is Lemma 9's 4 T^2 k eps. (The class contains r, so the measured
+    worst gap is also under the reward bound T k eps and its slope is 1.)
+    """
+    Ts = np.asarray(Ts)
+    eps = np.atleast_1d(eps)
+    gaps = np.zeros((len(eps), len(Ts)))
+    bnds = np.zeros_like(gaps)
+    for b, T in enumerate(Ts):
+        con = C.unicycle(int(T))
+        cls = box_class(1.0, stationary=False)
+        k = payoff_scale(cls)
+        for a, e in enumerate(eps):
+            gaps[a, b] = worst_gap(1, con.mdp, con.expert, k * e, cls).gap
+            bnds[a, b] = 4.0 * T**2 * k * e
+    return Row(1, "UNICYCLE, mixed value (E.1)", "O(eps T^2) (Lemma 9), Omega(eps T) (Lemma 10)",
+               (1.0, 2.0), gaps, bnds, slopes(Ts, gaps), "LP")
 
 
 def format_table(result: BoundsResult) -> str:

@@ -1,0 +1,160 @@
+"""One run, in whichever process runs it: ``execute_job`` holds the run's lock, writes its status,
+resumes it from its checkpoint, calls its trainer and records its result or its failure. It never
+raises for a trainer's error: the error and traceback go to status.json and log.txt and the sweep
+goes on. Executors (``moma.experiments.executors``) send it plain dicts (``make_job``)."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import socket
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from moma.experiments import store as S
+from moma.experiments.registry import resolve_target, trainer_target
+from moma.experiments.spec import RunSpec
+from moma.experiments.store import Store
+from moma.io import atomic_write_json
+from moma.logging import MetricsLogger, truncate_lines
+
+
+def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, capture: bool = True) -> dict[str, Any]:
+    """The picklable description of one run that executors hand to ``execute_job``."""
+    return {
+        "spec": spec.to_dict(),
+        "run_id": spec.run_id,
+        "target": trainer_target(spec.algorithm),
+        "store": str(store.root),
+        "num_threads": num_threads,
+        "capture": capture,
+    }
+
+
+def execute_job(job: dict[str, Any]) -> dict[str, Any]:
+    """Run one job to completion or failure; return an outcome dict (never raises for the trainer)."""
+    spec = RunSpec.from_dict(job["spec"])
+    store = Store(job["store"])
+    run_id = spec.run_id
+    run_dir = store.add(spec)
+    with S.run_lock(run_dir) as locked:
+        if not locked:
+            return {"run_id": run_id, "state": "busy"}
+        status = store.status(run_id) or {}
+        if status.get("state") == "complete":
+            return {"run_id": run_id, "state": "complete", "skipped": True}
+        return _execute_locked(job, spec, store, run_dir, status)
+
+
+def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dict) -> dict[str, Any]:
+    run_id = spec.run_id
+    threads = job.get("num_threads")
+    if threads:
+        import torch
+
+        torch.set_num_threads(int(threads))
+    log = _run_log(run_dir, run_id)
+    starts = int(status.get("starts", 0)) + 1
+    t0 = time.time()
+    logger = None
+    try:
+        from moma.experiments.context import RunContext, load_checkpoint_file
+
+        # A checkpoint that cannot be loaded safely fails the run with what to do: starting over
+        # would silently throw away its work.
+        checkpoint = load_checkpoint_file(run_dir / S.CHECKPOINT)
+        store.update_status(
+            run_id,
+            state="running",
+            started=S.now(),
+            finished=None,
+            host=socket.gethostname(),
+            pid=os.getpid(),
+            starts=starts,
+            resumed=checkpoint is not None,
+            error=None,
+            traceback=None,
+        )
+        log.info("start %d of %s (%s)%s", starts, run_id, job["target"], ", resuming from checkpoint" if checkpoint else "")
+        if checkpoint is not None:
+            logger = MetricsLogger(run_dir, resume=checkpoint["logger"])
+            truncate_lines(run_dir / S.EVALS, int(checkpoint["evals"]))
+        else:
+            logger = MetricsLogger(run_dir, fresh=True)
+            (run_dir / S.EVALS).unlink(missing_ok=True)
+        ctx = RunContext(spec, run_dir, logger, log, checkpoint, num_threads=threads)
+        fn = resolve_target(job["target"])
+        with _captured(run_dir, job.get("capture", True)):
+            result = fn(spec, ctx)
+        final = _final_metrics(result, job["target"])
+        logger.close()
+        logger = None
+        duration = time.time() - t0
+        # final.json first, then the status: a run that says "complete" has its results.
+        atomic_write_json(run_dir / S.FINAL, {"run_id": run_id, "metrics": final, "duration_s": duration})
+        store.update_status(run_id, state="complete", finished=S.now(), duration_s=duration)
+        # The checkpoint is only for resuming (it may hold a replay buffer): drop it once done.
+        (run_dir / S.CHECKPOINT).unlink(missing_ok=True)
+        log.info("complete in %.1fs: %s", duration, final)
+        return {"run_id": run_id, "state": "complete", "metrics": final, "duration_s": duration}
+    except Exception as err:
+        tb = traceback.format_exc()
+        error = f"{type(err).__name__}: {err}"
+        log.error("failed: %s\n%s", error, tb)
+        store.update_status(run_id, state="failed", finished=S.now(), duration_s=time.time() - t0, error=error, traceback=tb)
+        return {"run_id": run_id, "state": "failed", "error": error}
+    except BaseException:  # KeyboardInterrupt, SystemExit: leave it to resume next time
+        log.warning("interrupted")
+        store.update_status(run_id, state="pending", note="interrupted")
+        raise
+    finally:
+        if logger is not None:
+            with contextlib.suppress(Exception):
+                logger.close()
+        for handler in list(log.handlers):
+            handler.close()
+            log.removeHandler(handler)
+
+
+def record_lost(store: Store, job: dict[str, Any], error: str) -> dict[str, Any]:
+    """Mark a run failed from the driver, when its worker died or its task could not run."""
+    store.update_status(job["run_id"], state="failed", finished=S.now(), error=error, traceback=None)
+    return {"run_id": job["run_id"], "state": "failed", "error": error}
+
+
+def _final_metrics(result: Any, target: str) -> dict[str, float]:
+    if result is None:
+        return {}
+    if not isinstance(result, dict):
+        raise TypeError(f"{target} returned {type(result).__name__}; a trainer returns a dict of final metrics")
+    final = {}
+    for key, value in result.items():
+        try:
+            final[str(key)] = float(value)
+        except (TypeError, ValueError):
+            raise TypeError(f"{target}: final metric {key!r} is {type(value).__name__}, not a number") from None
+    return final
+
+
+def _run_log(run_dir: Path, run_id: str) -> logging.Logger:
+    log = logging.getLogger(f"moma.run.{run_id}")
+    log.setLevel(logging.INFO)
+    log.propagate = False
+    handler = logging.FileHandler(run_dir / S.LOG, encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log.addHandler(handler)
+    return log
+
+
+@contextlib.contextmanager
+def _captured(run_dir: Path, capture: bool):
+    """Send the trainer's prints to log.txt, so workers do not write over the progress bar."""
+    if not capture:
+        yield
+        return
+    with open(run_dir / S.LOG, "a", encoding="utf-8", buffering=1) as out:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+            yield
