@@ -92,11 +92,11 @@ def read_all(path: str | os.PathLike, kind: str = "file", expected: str | None =
 
 
 def open_zip(handle: BinaryIO, path: str | os.PathLike, expected: str) -> zipfile.ZipFile:
-    """A zip archive over an opened file; ``DataError`` naming ``expected`` when it is not one."""
+    """A zip archive over an opened file; ``DataError`` saying it is not ``expected`` otherwise."""
     try:
         return zipfile.ZipFile(handle)
     except ZIP_ERRORS as err:
-        raise DataError(f"{path}: truncated or corrupt file, not a zip file; expected {expected} ({err})") from None
+        raise DataError(f"{path}: truncated or corrupt file, not {expected} ({err})") from None
 
 
 def check_member_size(zf: zipfile.ZipFile, path: str | os.PathLike, name: str, limit: int | None = None) -> zipfile.ZipInfo:

@@ -32,6 +32,7 @@ from torch import nn
 
 from moma.data.dataset import ActionScaler, Normalizer
 from moma.errors import DataError
+from moma.files import open_regular, open_zip, read_member, read_weights
 from moma.io import atomic_write_bytes
 from moma.nets import mlp
 
@@ -160,31 +161,41 @@ class MomaPolicy(nn.Module):
 def load_policy(path: str | os.PathLike) -> MomaPolicy:
     """Load a policy saved by ``MomaPolicy.save`` (no pickle involved)."""
     path = Path(path)
+    expected = "a moma policy (a zip with policy.json and weights.pt)"
+    with open_regular(path, expected=expected) as handle, open_zip(handle, path, expected) as zf:
+        raw = read_member(zf, path, "policy.json", limit=64 << 20)
+        state = read_weights(zf, path, "weights.pt")
     try:
-        with zipfile.ZipFile(path) as zf:
-            config = json.loads(zf.read("policy.json"))
-            weights = zf.read("weights.pt")
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such file") from None
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as err:
-        raise DataError(f"{path}: not a moma policy (expected a zip with policy.json and weights.pt: {err})") from None
+        config = json.loads(raw)
+    except (ValueError, RecursionError) as err:
+        raise DataError(f"{path}: not a moma policy: policy.json is not valid JSON ({str(err)[:80]})") from None
+    if not isinstance(config, dict):
+        raise DataError(f"{path}: not a moma policy: policy.json is not a JSON object")
     if config.get("format") != POLICY_FORMAT:
         raise DataError(f"{path}: field 'format' is {config.get('format')!r}, expected {POLICY_FORMAT!r}")
     if config.get("format_version") != POLICY_VERSION:
         raise DataError(f"{path}: field 'format_version' is {config.get('format_version')}, this moma reads {POLICY_VERSION}")
-    norm = config["obs_normalizer"]
-    policy = MomaPolicy(
-        space_from_dict(config["observation_space"]),
-        space_from_dict(config["action_space"]),
-        hidden=tuple(config["hidden"]),
-        activation=config["activation"],
-        head=config["head"],
-        squash=config["squash"],
-        obs_normalizer=None if norm is None else Normalizer.from_dict(norm),
-        rescale_actions=config["rescale_actions"],
-        meta=config.get("meta"),
-    )
-    policy.load_state_dict(torch.load(io.BytesIO(weights), weights_only=True))
+    try:
+        norm = config["obs_normalizer"]
+        policy = MomaPolicy(
+            space_from_dict(config["observation_space"]),
+            space_from_dict(config["action_space"]),
+            hidden=tuple(int(h) for h in config["hidden"]),
+            activation=config["activation"],
+            head=config["head"],
+            squash=config["squash"],
+            obs_normalizer=None if norm is None else Normalizer.from_dict(norm),
+            rescale_actions=config["rescale_actions"],
+            meta=config.get("meta"),
+        )
+    except KeyError as err:
+        raise DataError(f"{path}: policy.json: field {err} is missing") from None
+    except (TypeError, ValueError, AttributeError) as err:
+        raise DataError(f"{path}: policy.json does not describe a policy moma can build ({err})") from None
+    try:
+        policy.load_state_dict(state)
+    except RuntimeError as err:
+        raise DataError(f"{path}: weights.pt does not fit the network policy.json describes ({str(err).splitlines()[-1].strip()})") from None
     policy.eval()
     return policy
 

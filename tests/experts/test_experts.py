@@ -1,4 +1,5 @@
 import json
+import zipfile
 
 import numpy as np
 import pytest
@@ -111,3 +112,121 @@ def test_stochastic_forest_demos_follow_the_rng():
     c = collect_demos(ForestDemonstrator(seed=2), "moma/Forest-v0", 5, seed=0)
     np.testing.assert_array_equal(a.returns, b.returns)
     assert any(not np.array_equal(x.acts, y.acts) for x, y in zip(a, c))
+
+
+# -- SB3 zips load without unpickling, and act as SB3's .load (issue 16) -------------------------
+
+
+def _sb3_zip(tmp_path, algo, env_id, **kwargs):
+    import stable_baselines3 as sb3
+
+    model = getattr(sb3, algo)("MlpPolicy", env_id, device="cpu", seed=0, **kwargs)
+    path = tmp_path / f"{algo}.zip"
+    model.save(path)
+    return path
+
+
+def _edit_data(path, edit):
+    """Rewrite the JSON ``data`` member of an SB3 zip with ``edit(data)``."""
+    with zipfile.ZipFile(path) as zf:
+        members = {name: zf.read(name) for name in zf.namelist()}
+    data = json.loads(members["data"])
+    edit(data)
+    members["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, content in members.items():
+            zf.writestr(name, content)
+
+
+def _no_sb3_load(monkeypatch):
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("SB3's unpickling loader was called")
+
+    monkeypatch.setattr(BaseAlgorithm, "load", classmethod(refuse))
+
+
+@pytest.mark.parametrize(
+    "algo,env_id,kwargs",
+    [
+        ("PPO", "CartPole-v1", {}),
+        ("SAC", "Pendulum-v1", "sac-bullet"),  # gSDE, 256x256, log_std_init: moma's Bullet preset
+        ("SAC", "Pendulum-v1", "sac-pendulum"),
+        ("DQN", "CartPole-v1", {"policy_kwargs": {"net_arch": [32, 32]}}),  # SQIL's and AdRIL's discrete learner
+        ("TD3", "Pendulum-v1", {}),
+        ("A2C", "Pendulum-v1", {}),  # its policy_kwargs hold a class (RMSprop): a pickled dict
+        ("PPO", "Pendulum-v1", {"use_sde": True, "policy_kwargs": {"activation_fn": __import__("torch").nn.ReLU, "net_arch": {"pi": [32], "vf": [16]}}}),
+    ],
+)
+def test_sb3_zips_load_without_unpickling_and_act_as_sb3_load(tmp_path, monkeypatch, algo, env_id, kwargs):
+    import stable_baselines3 as sb3
+
+    from moma.experts.presets import PRESETS
+
+    if isinstance(kwargs, str):
+        kwargs = {k: v for k, v in PRESETS[kwargs].kwargs.items() if k not in ("buffer_size", "learning_starts")}
+    path = _sb3_zip(tmp_path, algo, env_id, **kwargs)
+    reference = getattr(sb3, algo).load(path, device="cpu")
+    obs = np.stack([reference.observation_space.sample() for _ in range(64)])
+    expected, _ = reference.predict(obs, deterministic=True)
+    _no_sb3_load(monkeypatch)
+    for env in (env_id, None):  # spaces from the environment, or read from the zip
+        expert = load_expert(path, env)
+        np.testing.assert_array_equal(expert.act(obs), expected)
+        assert expert.act(obs[0]).shape == reference.predict(obs[0], deterministic=True)[0].shape
+
+
+def test_moma_trained_experts_load_without_the_opt_in(cartpole_expert_dir, monkeypatch):
+    from stable_baselines3 import PPO
+
+    reference = PPO.load(cartpole_expert_dir / "expert.zip", device="cpu")
+    obs = np.random.default_rng(0).normal(size=(128, 4)).astype(np.float32)
+    _no_sb3_load(monkeypatch)
+    expert = load_expert(cartpole_expert_dir, "CartPole-v1")
+    np.testing.assert_array_equal(expert.act(obs), reference.predict(obs, deterministic=True)[0])
+
+
+def test_an_sb3_zip_moma_cannot_rebuild_needs_the_opt_in(tmp_path):
+    path = _sb3_zip(tmp_path, "PPO", "CartPole-v1")
+
+    def other_class(data):
+        data["policy_class"]["__init__"] = "<function MyPolicy.__init__ at 0x0>"
+
+    _edit_data(path, other_class)
+    with pytest.raises(DataError, match=r"PPO.zip: its policy class is stable_baselines3.common.policies.MyPolicy, not one of SB3's MLP policies .*unpickle parts of this file.*trusted=True \(CLI: --trusted\)"):
+        load_expert(path, "CartPole-v1")
+    assert load_expert(path, "CartPole-v1", trusted=True).act(np.zeros((2, 4), dtype=np.float32)).shape == (2,)
+
+
+def test_sb3_spaces_come_from_the_environment_when_the_zip_does_not_print_them(tmp_path):
+    path = _sb3_zip(tmp_path, "SAC", "Pendulum-v1", learning_starts=10, buffer_size=100)
+    _edit_data(path, lambda data: data["observation_space"].update(low="[-1. ... -8.]"))
+    with pytest.raises(DataError, match=r"observation_space's bounds are not printed in full; give the environment .*trusted=True"):
+        load_expert(path)
+    assert load_expert(path, "Pendulum-v1").act(np.zeros((1, 3), dtype=np.float32)).shape == (1, 1)
+    with pytest.raises(DataError, match=r"SAC.zip: the expert's observation_space is .* CartPole-v1 has"):
+        load_expert(path, "CartPole-v1")
+
+
+def test_sb3_zips_with_lying_sizes_or_weights_are_refused(tmp_path):
+    path = _sb3_zip(tmp_path, "PPO", "CartPole-v1")
+    _edit_data(path, lambda data: data.update(policy_kwargs={"net_arch": [10**7, 10**7]}))
+    with pytest.raises(DataError, match=r"net_arch \[10000000, 10000000\] needs .* weights, policy.pth holds"):
+        load_expert(path, "CartPole-v1")  # refused before building 10^14 weights
+    _edit_data(path, lambda data: data.update(policy_kwargs={"net_arch": [32, 32]}))
+    with pytest.raises(DataError, match=r"policy.pth' does not fit the policy member 'data' describes"):
+        load_expert(path, "CartPole-v1")
+    with pytest.raises(DataError, match=r"PPO.zip: the expert's observation_space is .*Pendulum-v1 has"):
+        load_expert(_sb3_zip(tmp_path, "PPO", "CartPole-v1"), "Pendulum-v1")
+
+
+def test_load_expert_refuses_what_is_not_a_regular_file(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "pipe.zip")
+    with pytest.raises(DataError, match=r"pipe.zip: is a FIFO \(named pipe\), not a regular file"):
+        load_expert(tmp_path / "pipe.zip", "CartPole-v1")
+    (tmp_path / "loop.zip").symlink_to(tmp_path / "loop.zip")
+    with pytest.raises(DataError, match=r"loop.zip: too many levels of symbolic links"):
+        load_expert(tmp_path / "loop.zip", "CartPole-v1")

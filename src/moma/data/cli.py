@@ -16,6 +16,7 @@ def register(sub) -> None:
     c.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode k uses seed + k (default 0)")
     c.add_argument("--stochastic", action="store_true", help="sample the expert's actions instead of its deterministic ones")
     c.add_argument("--out", type=Path, required=True, help="output .npz file")
+    c.add_argument("--trusted", action="store_true", help="let SB3's loader unpickle an expert zip moma cannot rebuild without it (it can run code)")
     c.set_defaults(func=_collect)
 
     i = s.add_parser("inspect", help="a table of a demonstration file's trajectories: shapes, lengths, returns")
@@ -37,7 +38,7 @@ def _collect(args) -> int:
     from moma.data import save_demos
     from moma.experts import collect_demos, load_expert
 
-    expert = load_expert(args.expert, args.env)
+    expert = load_expert(args.expert, args.env, trusted=args.trusted)
     with progress_bar(f"collecting {args.n} trajectories on {args.env}", args.n) as advance:
         dataset = collect_demos(expert, args.env, args.n, seed=args.seed, deterministic=not args.stochastic, progress=advance)
     save_demos(dataset, args.out)

@@ -8,21 +8,27 @@
 - a path to a moma policy zip, a 2021 paper zip (SB3 0.x) or a current SB3 zip, told apart by
   their contents;
 - an expert folder written by ``train_expert`` (its ``expert.zip``).
+
+None of these is unpickled: policies and the paper's zips are plain JSON and state dicts, and SB3
+zips are rebuilt from their readable parts (``moma.experts.sb3``). An SB3 zip that cannot be
+rebuilt so needs ``trusted=True`` (CLI ``--trusted``), which lets SB3's own loader unpickle it.
 """
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
-from moma.errors import ConfigError, DataError
+from moma.errors import ConfigError
 from moma.experts.base import CallableExpert, Expert
 from moma.experts.collect import collect_demos
 from moma.experts.paper import load_paper_expert, read_sb3_version
 from moma.experts.sb3 import SB3Expert, load_sb3_expert
+from moma.files import open_regular, open_zip
 
 
-def load_expert(spec: str | Path, env_id: str | None = None) -> Expert:
+def load_expert(spec: str | Path, env_id: str | None = None, trusted: bool = False) -> Expert:
+    """The expert ``spec`` names (see the module docstring); ``trusted`` only matters for SB3 zips
+    that moma cannot rebuild without unpickling."""
     from moma.envs import env_info
 
     spec_str = str(spec)
@@ -46,23 +52,21 @@ def load_expert(spec: str | Path, env_id: str | None = None) -> Expert:
     path = Path(spec)
     if path.is_dir():
         path = path / "expert.zip"
-    if not path.exists():
-        raise DataError(f"{path}: no such expert file (expected 'paper', 'forest', or a .zip)")
-    try:
-        with zipfile.ZipFile(path) as zf:
+    with open_regular(path, kind="expert file", expected="'paper', 'forest', or a .zip") as handle:
+        with open_zip(handle, path, "a zip file (a moma policy or an SB3 model)") as zf:
             names = set(zf.namelist())
-    except zipfile.BadZipFile:
-        raise DataError(f"{path}: not a zip file; expected a moma policy or an SB3 model") from None
     if "policy.json" in names:
         from moma.policies import load_policy
 
         return load_policy(path)
+    # an expert of the full state, on an env that hides part of it from the learner, is checked
+    # against the full state (it reads info["full_obs"]), not the learner's spaces
+    reads_full = info is not None and info.expert_obs is not None
     version = read_sb3_version(path)
     if version is None or version.startswith("0."):
-        # 2021 zips (SB3 0.x; some carry no version file): load on the full state when the env hides part of it from the learner
-        reads_full = info is not None and info.expert_obs is not None
+        # 2021 zips (SB3 0.x; some carry no version file)
         return load_paper_expert(path, env_id=None if reads_full else env_id)
-    return load_sb3_expert(path, env_id)
+    return load_sb3_expert(path, None if reads_full else env_id, trusted=trusted)
 
 
 __all__ = [

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 EXPERT_HELP = "'paper' (the paper's released expert for --env), 'forest' (scripted), or a path to a zip or expert folder"
+TRUSTED_HELP = "let SB3's loader unpickle an SB3 zip that moma cannot rebuild without it (it can run code: only for files you trust)"
 
 
 def register(sub) -> None:
@@ -28,12 +29,14 @@ def register(sub) -> None:
     e.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10, as the paper)")
     e.add_argument("--seed", type=int, default=None, help="seed of the first episode (default: moma's evaluation seed)")
     e.add_argument("--stochastic", action="store_true", help="sample actions instead of acting deterministically")
+    e.add_argument("--trusted", action="store_true", help=TRUSTED_HELP)
     e.set_defaults(func=_evaluate)
 
     c = s.add_parser("convert", help="convert a 2021 paper expert zip into a moma policy file")
     c.add_argument("expert", help=EXPERT_HELP)
     c.add_argument("--env", default=None, help="environment id (checks the spaces)")
     c.add_argument("--out", type=Path, required=True, help="output policy zip")
+    c.add_argument("--trusted", action="store_true", help=TRUSTED_HELP)
     c.set_defaults(func=_convert)
 
 
@@ -69,7 +72,7 @@ def _evaluate(args) -> int:
     from moma.evaluation import DEFAULT_EVAL_SEED, evaluate
     from moma.experts import load_expert
 
-    expert = load_expert(args.expert, args.env)
+    expert = load_expert(args.expert, args.env, trusted=args.trusted)
     actor_obs = expert_reads(args.env, expert)
     with progress_bar(f"evaluating on {args.env}", args.episodes) as advance:
         result = evaluate(
@@ -92,7 +95,7 @@ def _convert(args) -> int:
     from moma.experts import load_expert
     from moma.policies import MomaPolicy
 
-    expert = load_expert(args.expert, args.env)
+    expert = load_expert(args.expert, args.env, trusted=args.trusted)
     if not isinstance(expert, MomaPolicy):
         raise SystemExit(f"moma: error: {args.expert} is a {type(expert).__name__}; only paper zips and moma policies convert")
     expert.save(args.out)

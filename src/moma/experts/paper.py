@@ -2,7 +2,7 @@
 
 Their pickled ``data`` entry refers to the old ``gym`` package, so today's ``SAC.load`` fails on
 them; the weights load as a plain state dict from the ``policy.pth`` member (``weights_only=True``,
-no pickle). They become ``MomaPolicy`` objects with the same arithmetic:
+no pickle: ``moma.files.read_weights``, which ``moma.experts.sb3`` uses for today's zips too). They become ``MomaPolicy`` objects with the same arithmetic:
 
 - SAC (gSDE): ``actor.latent_pi.{0,2}`` ReLU, ``actor.mu.0``; action = tanh(clamp(mu, -2, 2)).
 - PPO, discrete: ``mlp_extractor.{shared_net,policy_net}.{0,2}`` tanh, ``action_net``; argmax.
@@ -11,9 +11,7 @@ no pickle). They become ``MomaPolicy`` objects with the same arithmetic:
 
 from __future__ import annotations
 
-import io
 import os
-import zipfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -21,30 +19,26 @@ import numpy as np
 import torch
 
 from moma.errors import DataError
+from moma.files import open_regular, open_zip, read_member, read_weights
 from moma.policies import MomaPolicy
+
+_ZIP = "an SB3 model zip with a policy.pth member"
 
 
 def read_sb3_version(path: str | os.PathLike) -> str | None:
-    try:
-        with zipfile.ZipFile(path) as zf:
-            if "_stable_baselines3_version" in zf.namelist():
-                return zf.read("_stable_baselines3_version").decode().strip()
-    except zipfile.BadZipFile:
-        return None
-    return None
+    """The SB3 version that wrote a model zip (None for the 2021 zips that carry none)."""
+    with open_regular(path, kind="expert file") as handle, open_zip(handle, path, _ZIP) as zf:
+        if "_stable_baselines3_version" not in zf.namelist():
+            return None
+        return read_member(zf, path, "_stable_baselines3_version", limit=256).decode("utf-8", "replace").strip()
 
 
 def load_paper_expert(path: str | os.PathLike, env_id: str | None = None) -> MomaPolicy:
     """A paper expert zip as a deterministic ``MomaPolicy``. With ``env_id`` the spaces are the
     environment's (and checked against the weights); without it they are inferred."""
     path = Path(path)
-    try:
-        with zipfile.ZipFile(path) as zf:
-            state = torch.load(io.BytesIO(zf.read("policy.pth")), weights_only=True)
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such file") from None
-    except (zipfile.BadZipFile, KeyError) as err:
-        raise DataError(f"{path}: not an SB3 model zip with a policy.pth member ({err})") from None
+    with open_regular(path, kind="expert file") as handle, open_zip(handle, path, _ZIP) as zf:
+        state = read_weights(zf, path, "policy.pth")
 
     if "actor.mu.0.weight" in state:
         layers = ["actor.latent_pi.0", "actor.latent_pi.2", "actor.mu.0"]
