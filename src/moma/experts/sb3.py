@@ -75,7 +75,7 @@ class SB3Expert:
         return f"SB3Expert({type(self.model).__name__}, {self.name})"
 
 
-class NeedsTrust(DataError):
+class _NeedsTrust(DataError):
     """An SB3 zip that moma cannot rebuild without SB3's unpickling loader."""
 
 
@@ -87,9 +87,9 @@ def load_sb3_expert(path: str | os.PathLike, env_id: str | None = None, trusted:
     data, state = _read_sb3_zip(path)
     try:
         return _rebuild(path, data, state, env_id)
-    except NeedsTrust as err:
-        if not trusted:
-            raise NeedsTrust(
+    except _NeedsTrust as err:
+        if not trusted:  # a plain DataError: the CLI prints its class name
+            raise DataError(
                 f"{err}; SB3's loader would unpickle parts of this file, which can run arbitrary code, so moma "
                 "loads it only when you trust the file: pass trusted=True (CLI: --trusted)"
             ) from None
@@ -181,12 +181,12 @@ def _policy_class(path: Path, data: dict):
     known = {(c.__module__, c.__name__): c for c in (getattr(sb3, a).policy_aliases["MlpPolicy"] for a in ALGOS)}
     entry = data.get("policy_class")
     if not isinstance(entry, dict):
-        raise NeedsTrust(f"{path}: member 'data' names no policy class")
+        raise _NeedsTrust(f"{path}: member 'data' names no policy class")
     match = re.match(r"<function (\w+)\.__init__ at ", str(entry.get("__init__", "")))
     key = (str(entry.get("__module__", "")), match.group(1) if match else "?")
     if key not in known:
         expected = ", ".join(sorted(name for _, name in known))
-        raise NeedsTrust(f"{path}: its policy class is {key[0]}.{key[1]}, not one of SB3's MLP policies ({expected})")
+        raise _NeedsTrust(f"{path}: its policy class is {key[0]}.{key[1]}, not one of SB3's MLP policies ({expected})")
     return known[key]
 
 
@@ -210,7 +210,7 @@ def _policy_kwargs(path: Path, entry) -> dict:
         elif key == "features_extractor_kwargs" and not value:
             continue
         else:
-            raise NeedsTrust(f"{path}: its policy_kwargs set {key!r} ({str(value)[:60]}), which moma does not rebuild")
+            raise _NeedsTrust(f"{path}: its policy_kwargs set {key!r} ({str(value)[:60]}), which moma does not rebuild")
     return kwargs
 
 
@@ -225,7 +225,7 @@ def _activation(path: Path, value):
     name = _class_name(value) or ""
     module, _, cls = name.rpartition(".")
     if not module.startswith("torch.nn.modules.") or cls not in _ACTIVATIONS:
-        raise NeedsTrust(f"{path}: its activation_fn is {str(value)[:60]}, not one of torch's activations")
+        raise _NeedsTrust(f"{path}: its activation_fn is {str(value)[:60]}, not one of torch's activations")
     return getattr(nn, cls)
 
 
@@ -262,7 +262,7 @@ def _spaces(path: Path, data: dict, env_id: str | None):
     if env_id is None:
         for space in stored:
             if isinstance(space, str):
-                raise NeedsTrust(f"{path}: {space}; give the environment (env_id, CLI --env) to take it from there")
+                raise _NeedsTrust(f"{path}: {space}; give the environment (env_id, CLI --env) to take it from there")
         return tuple(stored)
     from moma.envs import env_spaces
 
