@@ -255,8 +255,9 @@ _DTYPES = re.compile(r"(float|int|uint)(8|16|32|64)")
 
 
 def _spaces(path: Path, data: dict, env_id: str | None):
-    """The stored spaces; with ``env_id`` the environment's, once they agree with the stored ones
-    (which SB3 prints with 8 decimals: the environment's are exact)."""
+    """The stored spaces, as SB3's ``.load`` uses them. With ``env_id`` their kind and shape must be
+    the environment's, whose exact bounds replace the printed ones (8 decimals) when they agree,
+    and stand in for bounds the zip did not print in full."""
     keys = ("observation_space", "action_space")
     stored = [_read_space(path, data.get(key), key) for key in keys]
     if env_id is None:
@@ -266,16 +267,14 @@ def _spaces(path: Path, data: dict, env_id: str | None):
         return tuple(stored)
     from moma.envs import env_spaces
 
+    spaces = []
     for space, env_space, key in zip(stored, env_spaces(env_id), keys):
-        if isinstance(space, str):  # unreadable bounds: the kind and shape must still agree
-            kind = _BOX if type(env_space).__name__ == "Box" else _DISCRETE
-            agrees = data[key].get(":type:") == kind and list(data[key].get("_shape") or []) == list(env_space.shape)
-        else:
-            agrees = space == env_space
-        if not agrees:
-            described = space if not isinstance(space, str) else f"{data[key].get(':type:')} of shape {data[key].get('_shape')}"
+        kind = _BOX if type(env_space).__name__ == "Box" else _DISCRETE
+        if data[key].get(":type:") != kind or list(data[key].get("_shape") or []) != list(env_space.shape):
+            described = f"{str(data[key].get(':type:'))[8:-2]} of shape {tuple(data[key].get('_shape') or ())}"
             raise DataError(f"{path}: the expert's {key} is {described}, {env_id} has {env_space}")
-    return env_spaces(env_id)
+        spaces.append(env_space if isinstance(space, str) or space == env_space else space)
+    return tuple(spaces)
 
 
 def _read_space(path: Path, entry, key: str):
