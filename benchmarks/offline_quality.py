@@ -50,7 +50,7 @@ def main() -> None:
     demos = args.demos or str(paper_experts_dir() / args.env / "demos.npz")
     data = O.load_data(demos, args.env, args.n_trajs, trusted=True, normalize_obs=cfg.normalize_obs,
                        normalize_eps=cfg.normalize_eps)
-    learner = module.LEARNER(cfg, data, seeds)
+    learner = module.STACK(cfg, data, seeds)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "config.json").write_text(json.dumps({"args": vars(args) | {"out": str(args.out)},
                                                       "config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__}},

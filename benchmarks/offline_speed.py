@@ -48,7 +48,7 @@ def rate(step_fn, seconds: float, warmup: int = 3) -> float:
 
 
 def moma_rate(module, cfg, data, seeds, seconds):
-    learner = module.LEARNER(cfg, data, seeds)
+    learner = module.STACK(cfg, data, seeds)
     state = {"batches": learner.draw_chunk(100), "t": 0, "step": 0}
 
     def step():

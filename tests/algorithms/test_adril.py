@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from tests.algorithms.rounds import build
 import json
 
 import numpy as np
@@ -57,9 +58,9 @@ def test_unknown_field_and_missing_demos_are_clear(pendulum_demos, tmp_path):
 def test_cli(pendulum_demos, tmp_path):
     from moma.cli import main
 
-    rc = main(["train", "adril", "--env", "Pendulum-v1", "--demos", str(pendulum_demos), "--n-trajs", "2", "--steps", "200",
-               "--eval-every", "100", "--eval-episodes", "1", "--out", str(tmp_path), "--set", "hidden=[16,16]",
-               "--set", "learning_starts=50", "--set", "gradient_steps=2", "--sampling", "balanced"])
+    rc = main(["train", "adril", "--env", "Pendulum-v1", "--demos", str(pendulum_demos), "--n-trajs", "2", "--total-timesteps", "200",
+               "--eval-freq", "100", "--eval-episodes", "1", "--out", str(tmp_path), "--hidden", "16,16",
+               "--learning-starts", "50", "--gradient-steps", "2", "--sampling", "balanced"])
     assert rc == 0
     (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir() and p.name.startswith("adril")]
     assert (run / "policy.zip").exists()
@@ -91,7 +92,7 @@ def test_restarts_warm_up_again_as_repeated_learn_calls_do(pendulum_demos, tmp_p
                        overrides={**TINY, "f_update_freq": 100, "restart_every": restart_every})
         ctx = make_ctx(spec, tmp_path / str(restart_every))
         cfg = ctx.config(adril.Config())
-        model = adril.build(spec, cfg)
+        model = build(adril, spec, cfg)
         try:
             run_learner(model, spec, cfg, ctx)
         finally:

@@ -1,6 +1,7 @@
 """DAeQuIL: the policy's FTRL loss on hand-made discriminators, the best response, aggregation
 with one discriminator per round, reproducibility."""
 
+from tests.algorithms.rounds import run_rounds
 import math
 
 import numpy as np
@@ -32,10 +33,10 @@ def _linear(weights):
 
 def test_policy_loss_on_hand_made_discriminators():
     # Forest moments (crash from the perception bit): (bit, x/100, y/100, theta/pi, bit, |a - theta|).
-    cfg = daequil.config_for(FOREST, forest_crash="bit")
+    cfg = daequil.DAeQuIL.config_for(FOREST, forest_crash="bit")
     r0 = _round([[50.0, 20.0, math.pi / 2, 0.0]], [[math.pi / 4]], 0)
     r1 = _round([[30.0, 40.0, math.pi / 4, 1.0]], [[3 * math.pi / 4]], 1)
-    learner = daequil.DAeQuIL(cfg, FOREST, r0)
+    learner = daequil.DAeQuILCore(cfg, FOREST, r0)
     with torch.no_grad():  # the policy proposes heading pi / 2 everywhere (unit action 0)
         learner.policy.net[-1].weight.zero_()
         learner.policy.net[-1].bias.zero_()
@@ -55,8 +56,8 @@ def test_policy_loss_on_hand_made_discriminators():
 def test_pairwise_bc_pulls_to_the_batch_mean_label():
     # Two states labelled pi / 4 and pi (units -0.5 and 1); the policy proposes different headings at them.
     r0 = _round([[50.0, 20.0, math.pi / 2, 0.0], [40.0, 30.0, math.pi / 2, 1.0]], [[math.pi / 4], [math.pi]], 0)
-    pairwise = daequil.DAeQuIL(daequil.config_for(FOREST), FOREST, r0)  # the preset
-    per_sample = daequil.DAeQuIL(daequil.config_for(FOREST, bc_loss="mse"), FOREST, r0)
+    pairwise = daequil.DAeQuILCore(daequil.DAeQuIL.config_for(FOREST), FOREST, r0)  # the preset
+    per_sample = daequil.DAeQuILCore(daequil.DAeQuIL.config_for(FOREST, bc_loss="mse"), FOREST, r0)
     per_sample.policy.load_state_dict(pairwise.policy.state_dict())
     obs, actions = torch.tensor(r0.obs), torch.tensor(r0.expert_actions)
     with torch.no_grad():
@@ -70,24 +71,24 @@ def test_pairwise_bc_pulls_to_the_batch_mean_label():
     # a cloned round 0 (first_round="bc") regresses each label, whatever the FTRL step's BC term
     assert pairwise.bc_loss(obs, actions, per_sample=True).item() == pytest.approx(by_hand_samples, rel=1e-4)
     with pytest.raises(ConfigError, match="does not fit the categorical policy"):
-        daequil.DAeQuIL(daequil.Config(bc_loss="mse-pairwise"), "CartPole-v1", _round(np.zeros((1, 4)), np.zeros(1), 0))
+        daequil.DAeQuILCore(daequil.Config(bc_loss="mse-pairwise"), "CartPole-v1", _round(np.zeros((1, 4)), np.zeros(1), 0))
 
 
 def test_state_weighting_by_hand():
     # Round 0 (50 expert states, BC only), rounds 1 and 2 with 30 and 20 states: N = 100.
-    learner = daequil.DAeQuIL(daequil.config_for(FOREST, round_weighting="states"), FOREST,
+    learner = daequil.DAeQuILCore(daequil.DAeQuIL.config_for(FOREST, round_weighting="states"), FOREST,
                               _round(np.zeros((50, 4)), np.zeros((50, 1)), 0))
     weights, bc = learner.ftrl_weights([30, 20], n_first=50, n_total=100)
     assert weights.tolist() == pytest.approx([0.3, 0.2])
     assert bc == pytest.approx(0.05 * 0.5)  # Table 14's 5e-2 times |D_0| / N
-    plain = daequil.DAeQuIL(daequil.config_for(FOREST, round_weighting="rounds"), FOREST, _round(np.zeros((50, 4)), np.zeros((50, 1)), 0))
+    plain = daequil.DAeQuILCore(daequil.DAeQuIL.config_for(FOREST, round_weighting="rounds"), FOREST, _round(np.zeros((50, 4)), np.zeros((50, 1)), 0))
     assert plain.ftrl_weights([30, 20], n_first=50, n_total=100) == (None, 0.05)
 
 
 def test_a_cloned_first_round_has_no_discriminator():
-    cfg = daequil.config_for(FOREST, rounds=2, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1,
+    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=2, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1,
                              first_round="bc", first_round_steps=7, round_weighting="states")
-    result = daequil.train(FOREST, cfg, seed=0, progress=False, log=None)
+    result = run_rounds(daequil.DAeQuIL, FOREST, cfg, seed=0, progress=False, log=None)
     assert sorted(result.trainer.discriminators) == [1]  # round 0 cloned the expert, round 1 has its f
     assert result.aggregate.round_ids == [0, 1]
     with pytest.raises(ConfigError, match="first_round must be"):
@@ -99,7 +100,7 @@ def test_a_cloned_first_round_has_no_discriminator():
 def test_discrete_moments_use_probabilities_and_one_hot_labels():
     first = _round(np.zeros((2, 4)), [0, 1], 0)
     first.expert_actions = np.array([0, 1])
-    learner = daequil.DAeQuIL(daequil.config_for("CartPole-v1"), "CartPole-v1", first)
+    learner = daequil.DAeQuILCore(daequil.DAeQuIL.config_for("CartPole-v1"), "CartPole-v1", first)
     with torch.no_grad():
         learner.policy.net[-1].weight.zero_()
         learner.policy.net[-1].bias.zero_()
@@ -116,7 +117,7 @@ def test_the_best_response_increases_its_objective():
     obs = rng.standard_normal((512, 4)).astype(np.float32)
     data = _round(obs, (obs[:, 2] > 0).astype(np.int64), 0)
     data.expert_actions = (obs[:, 2] > 0).astype(np.int64)
-    learner = daequil.DAeQuIL(daequil.config_for("CartPole-v1", f_steps=200), "CartPole-v1", data, seed=0)
+    learner = daequil.DAeQuILCore(daequil.DAeQuIL.config_for("CartPole-v1", f_steps=200), "CartPole-v1", data, seed=0)
     obs_t, m_obs, expert_m = learner.round_moments(data)
     from moma.algorithms.interactive import action_representation
 
@@ -133,23 +134,23 @@ def test_the_best_response_increases_its_objective():
 
 def test_every_round_keeps_its_discriminator_and_the_cap_drops_both():
     # round 0 with its own f (the forest preset clones round 0 instead: see the cloned-round test)
-    cfg = daequil.config_for(FOREST, rounds=3, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1, first_round="ftrl")
-    result = daequil.train(FOREST, cfg, seed=0, progress=False, log=None)
+    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=3, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1, first_round="ftrl")
+    result = run_rounds(daequil.DAeQuIL, FOREST, cfg, seed=0, progress=False, log=None)
     assert result.aggregate.round_ids == [0, 1, 2]
     assert sorted(result.trainer.discriminators) == [0, 1, 2]
     assert len({id(f) for f in result.trainer.discriminators.values()}) == 3
-    small = daequil.config_for(FOREST, rounds=3, pi_steps=5, f_steps=5, trajs_per_round=2, eval_episodes=1,
+    small = daequil.DAeQuIL.config_for(FOREST, rounds=3, pi_steps=5, f_steps=5, trajs_per_round=2, eval_episodes=1,
                                max_samples=len(result.aggregate.rounds[0]) + 1, first_round="ftrl")
-    capped = daequil.train(FOREST, small, seed=0, progress=False, log=None)
+    capped = run_rounds(daequil.DAeQuIL, FOREST, small, seed=0, progress=False, log=None)
     assert capped.aggregate.round_ids[0] == 0 and 1 not in capped.aggregate.round_ids
     assert sorted(capped.trainer.discriminators) == capped.aggregate.round_ids
 
 
 def test_same_seed_same_numbers():
-    cfg = daequil.config_for(FOREST, rounds=2, pi_steps=15, f_steps=15, trajs_per_round=1, eval_episodes=1,
+    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=2, pi_steps=15, f_steps=15, trajs_per_round=1, eval_episodes=1,
                              first_round_steps=15)
-    a = daequil.train(FOREST, cfg, seed=2, progress=False, log=None)
-    b = daequil.train(FOREST, cfg, seed=2, progress=False, log=None)
+    a = run_rounds(daequil.DAeQuIL, FOREST, cfg, seed=2, progress=False, log=None)
+    b = run_rounds(daequil.DAeQuIL, FOREST, cfg, seed=2, progress=False, log=None)
     assert [e["mean"] for e in a.evals] == [e["mean"] for e in b.evals]
     for k, v in a.policy.state_dict().items():
         assert torch.equal(v, b.policy.state_dict()[k]), k
@@ -159,13 +160,13 @@ def test_same_seed_same_numbers():
 
 
 def test_presets_and_config_errors():
-    cfg = daequil.config_for(FOREST)
+    cfg = daequil.DAeQuIL.config_for(FOREST)
     assert (cfg.pi_steps, cfg.bc_scale, tuple(cfg.f_hidden)) == (2_000, 5e-2, (32, 32))  # Table 14, Appendix D
     assert (cfg.bc_loss, cfg.round_weighting, cfg.first_round, cfg.first_round_steps) == (
         "mse-pairwise", "states", "bc", 5_000)  # as the authors' forest code
-    assert (lander_defaults := daequil.config_for("moma/LunarLanderTruncated-v3")).round_weighting == "rounds"
+    assert (lander_defaults := daequil.DAeQuIL.config_for("moma/LunarLanderTruncated-v3")).round_weighting == "rounds"
     assert (lander_defaults.first_round, lander_defaults.bc_loss) == ("ftrl", "auto")
-    lander = daequil.config_for("moma/LunarLanderTruncated-v3")
+    lander = daequil.DAeQuIL.config_for("moma/LunarLanderTruncated-v3")
     assert (lander.pi_steps, lander.f_steps, lander.gp_weight, lander.bc_scale) == (3_000, 1_000, 5.0, 1.0)  # Table 12
     with pytest.raises(ConfigError, match="forest_crash must be"):
         daequil.Config(forest_crash="maybe")

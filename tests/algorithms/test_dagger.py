@@ -1,5 +1,6 @@
 """DAgger: its supervised losses by hand, reproducibility, and (slow) reaching the expert on CartPole."""
 
+from tests.algorithms.rounds import run_rounds
 import math
 
 import numpy as np
@@ -27,7 +28,7 @@ def _zero_last_layer(policy):
 
 def test_mse_is_taken_in_the_unit_action_space_by_hand():
     first = _round([[50.0, 0.0, math.pi / 2, 0.0], [40.0, 10.0, 1.0, 1.0]], [[math.pi / 2], [0.5]])
-    learner = dagger.DAgger(dagger.config_for(FOREST), FOREST, first)
+    learner = dagger.DAggerCore(dagger.DAgger.config_for(FOREST), FOREST, first)
     _zero_last_layer(learner.policy)  # unit action 0: heading pi / 2
     obs = torch.tensor(first.obs)
     # targets pi (unit 1) and pi / 4 (unit -0.5): ((0 - 1)^2 + (0 + 0.5)^2) / 2 = 0.625
@@ -40,7 +41,7 @@ def test_linear_head_keeps_its_gradient_past_the_bounds_and_acts_inside_them():
     obs = torch.tensor(first.obs)
     losses = {}
     for squash in ("tanh", "none"):
-        learner = dagger.DAgger(dagger.config_for(FOREST, squash=squash), FOREST, first)
+        learner = dagger.DAggerCore(dagger.DAgger.config_for(FOREST, squash=squash), FOREST, first)
         _zero_last_layer(learner.policy)
         with torch.no_grad():
             learner.policy.net[-1].bias.fill_(3.0)  # unit action 3 (none) or tanh(3) (tanh), target unit 0
@@ -58,28 +59,28 @@ def test_linear_head_keeps_its_gradient_past_the_bounds_and_acts_inside_them():
 
 def test_cross_entropy_on_discrete_actions_by_hand():
     first = _round(np.zeros((2, 4)), np.array([0, 1]))
-    learner = dagger.DAgger(dagger.config_for("CartPole-v1"), "CartPole-v1", first)
+    learner = dagger.DAggerCore(dagger.DAgger.config_for("CartPole-v1"), "CartPole-v1", first)
     _zero_last_layer(learner.policy)  # uniform over 2 actions: log 2
     loss, metrics = learner.supervised_loss(torch.zeros(2, 4), torch.tensor([0, 1]))
     assert loss.item() == pytest.approx(math.log(2.0), rel=1e-6)
 
 
 def test_presets_and_config_errors():
-    assert dagger.config_for(FOREST).steps == 5_000  # Table 15
-    assert dagger.config_for("moma/LunarLanderTruncated-v3").steps == 10_000  # Table 13
+    assert dagger.DAgger.config_for(FOREST).steps == 5_000  # Table 15
+    assert dagger.DAgger.config_for("moma/LunarLanderTruncated-v3").steps == 10_000  # Table 13
     with pytest.raises(ConfigError, match="beta must be in"):
         dagger.Config(beta=2.0)
     with pytest.raises(ConfigError, match="loss must be"):
         dagger.Config(loss="hinge")
     with pytest.raises(ConfigError, match="does not fit"):
-        dagger.DAgger(dagger.config_for(FOREST, loss="ce"), FOREST, _round([[50.0, 0.0, 1.0, 0.0]], [[1.0]]))
+        dagger.DAggerCore(dagger.DAgger.config_for(FOREST, loss="ce"), FOREST, _round([[50.0, 0.0, 1.0, 0.0]], [[1.0]]))
 
 
 def test_same_seed_same_numbers_other_seed_other_numbers():
-    cfg = dagger.config_for(FOREST, rounds=2, steps=50, trajs_per_round=1, eval_episodes=1)
-    a = dagger.train(FOREST, cfg, seed=4, progress=False, log=None)
-    b = dagger.train(FOREST, cfg, seed=4, progress=False, log=None)
-    c = dagger.train(FOREST, cfg, seed=5, progress=False, log=None)
+    cfg = dagger.DAgger.config_for(FOREST, rounds=2, steps=50, trajs_per_round=1, eval_episodes=1)
+    a = run_rounds(dagger.DAgger, FOREST, cfg, seed=4, progress=False, log=None)
+    b = run_rounds(dagger.DAgger, FOREST, cfg, seed=4, progress=False, log=None)
+    c = run_rounds(dagger.DAgger, FOREST, cfg, seed=5, progress=False, log=None)
     assert [e["mean"] for e in a.evals] == [e["mean"] for e in b.evals]
     for (k, v), w in zip(a.policy.state_dict().items(), b.policy.state_dict().values()):
         assert torch.equal(v, w), k
@@ -95,7 +96,7 @@ def test_dagger_reaches_the_expert_on_cartpole():
     from .test_interactive import cartpole_expert
 
     expert_j = evaluate(cartpole_expert, "CartPole-v1", n_episodes=10).mean
-    cfg = dagger.config_for("CartPole-v1", rounds=4, steps=2_000, trajs_per_round=5)
-    result = dagger.train("CartPole-v1", cfg, seed=0, expert=cartpole_expert, progress=False, log=None)
+    cfg = dagger.DAgger.config_for("CartPole-v1", rounds=4, steps=2_000, trajs_per_round=5)
+    result = run_rounds(dagger.DAgger, "CartPole-v1", cfg, seed=0, expert=cartpole_expert, progress=False, log=None)
     assert expert_j == 500.0
     assert result.evals[-1]["mean"] >= 0.95 * expert_j, [e["mean"] for e in result.evals]

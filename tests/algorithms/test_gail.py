@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from tests.algorithms.rounds import build
 import numpy as np
 import pytest
 import torch
@@ -22,7 +23,7 @@ def test_defaults_are_table_8():
 
 def test_wrapper_rewards_are_minus_log_one_minus_d(pendulum_demos):
     spec = RunSpec("gail", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides=TINY)
-    model, state = gail.build(spec, gail.Config(**{**TINY, "hidden": (16, 16), "disc_hidden": (16, 16)}))
+    model, state = build(gail, spec, gail.Config(**{**TINY, "hidden": (16, 16), "disc_hidden": (16, 16)}))
     venv = state.wrapper
     obs = venv.reset()
     acts = np.zeros((2, 1), np.float32)
@@ -36,7 +37,7 @@ def test_wrapper_rewards_are_minus_log_one_minus_d(pendulum_demos):
 def test_discriminator_learns_to_tell_expert_from_generator(pendulum_demos):
     spec = RunSpec("gail", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides=TINY)
     cfg = gail.Config(**{**TINY, "hidden": (16, 16), "disc_hidden": (32, 32), "disc_updates_per_round": 100})
-    model, state = gail.build(spec, cfg)
+    model, state = build(gail, spec, cfg)
     venv = state.wrapper
     venv.reset()
     for _ in range(50):  # the generator acts +2 everywhere; the "expert" acted uniformly

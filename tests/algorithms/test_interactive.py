@@ -1,5 +1,6 @@
 """The interactive pieces: the expert protocol, rounds, the aggregate and its cap, the round loop."""
 
+from tests.algorithms.rounds import run_rounds
 import numpy as np
 import pytest
 import torch
@@ -114,24 +115,24 @@ def test_rounds_resume_from_a_checkpoint_exactly(tmp_path):
     from moma.experiments import InProcessExecutor, RunSpec, run_sweep
 
     over = {"rounds": 3, "steps": 60, "eval_episodes": 1, "trajs_per_round": 1}
-    full = dagger.train(FOREST, dagger.config_for(FOREST, **over), seed=3, progress=False, log=None)
+    full = run_rounds(dagger.DAgger, FOREST, dagger.DAgger.config_for(FOREST, **over), seed=3, progress=False, log=None)
 
     class Stop(Exception):
         pass
 
     spec = RunSpec("dagger", FOREST, seed=3, overrides=over)
-    original = dagger.DAgger.update
+    original = dagger.DAggerCore.update
 
     def update_then_stop(self, aggregate, round_index):
         if round_index == 2:
             raise Stop("interrupted")
         return original(self, aggregate, round_index)
 
-    dagger.DAgger.update = update_then_stop
+    dagger.DAggerCore.update = update_then_stop
     try:
         first = run_sweep([spec], tmp_path, InProcessExecutor(threads_per_run=1), progress=False, print_plan=False)
     finally:
-        dagger.DAgger.update = original
+        dagger.DAggerCore.update = original
     assert first.failed
     second = run_sweep([spec], tmp_path, InProcessExecutor(threads_per_run=1), progress=False, print_plan=False)
     assert not second.failed
@@ -168,7 +169,7 @@ def test_cli_trains_and_reports(tmp_path, capsys):
 
 def test_forest_figure_runs_through_the_runner_report_and_figure4(tmp_path):
     """The forest figure's trainers, the report's round axis and the Figure 4 picture, end to end."""
-    from moma.algorithms.interactive_demo import forest_figure_from_store
+    from moma.experiments.forest_figures import forest_figure_from_store
     from moma.experiments import InProcessExecutor, RunSpec, build_report, get_figure, run_sweep
 
     tiny = {"dagger": {"rounds": 2, "steps": 30, "trajs_per_round": 1, "eval_episodes": 1},

@@ -67,11 +67,11 @@ def test_stacked_seeds_equal_separate_runs(module):
     data = pendulum_data(terminated_first=True)
     steps = 20
     cfg = small(module, steps=steps, **({"clip_after": 0.0, "max_grad_norm": 0.5} if module is advil else {}))
-    stacked = module.LEARNER(cfg, data, [3, 5])
+    stacked = module.STACK(cfg, data, [3, 5])
     O.fit(stacked, steps, log_every=10, progress=False)
     obs = data.dataset.pairs()[0]
     for k, seed in enumerate([3, 5]):
-        alone = module.LEARNER(cfg, data, [seed])
+        alone = module.STACK(cfg, data, [seed])
         O.fit(alone, steps, log_every=10, progress=False)
         for a, b in zip(params_of(stacked, k), params_of(alone, 0)):
             torch.testing.assert_close(a, b, rtol=0, atol=steps * 1e-3 * 1.5)
@@ -84,7 +84,7 @@ def test_same_seed_same_numbers_and_other_seed_differs(module):
     cfg = small(module, steps=20)
     runs = []
     for seed in (1, 1, 2):
-        learner = module.LEARNER(cfg, data, [seed])
+        learner = module.STACK(cfg, data, [seed])
         O.fit(learner, 20, log_every=10, progress=False)
         runs.append(params_of(learner, 0))
     assert all(torch.equal(a, b) for a, b in zip(runs[0], runs[1]))
@@ -94,7 +94,7 @@ def test_same_seed_same_numbers_and_other_seed_differs(module):
 def test_discrete_learners_run_and_give_categorical_policies():
     data = cartpole_data()
     for module in (bc, advil, valuedice):
-        learner = module.LEARNER(small(module, steps=10), data, [0])
+        learner = module.STACK(small(module, steps=10), data, [0])
         O.fit(learner, 10, log_every=5, progress=False)
         policy = learner.policy(0)
         assert policy.head == "categorical"
@@ -121,7 +121,7 @@ def test_clip_grad_norm_stacked_is_torchs_rule_per_network():
 
 def test_valuedice_single_backward_gives_each_players_own_gradient():
     data = pendulum_data(terminated_first=True)
-    learner = valuedice.ValueDICE(small(valuedice, steps=1), data, [0])
+    learner = valuedice.ValueDICEStack(small(valuedice, steps=1), data, [0])
     batch = {k: v[0] for k, v in learner.draw_chunk(1).items()}
     params = learner.nu_params + learner.pi_params
     j, gp, ortho, _ = learner.terms(batch, reverse=True)
@@ -136,7 +136,7 @@ def test_valuedice_single_backward_gives_each_players_own_gradient():
 
 
 def _metric_curve(module, cfg, data, key, steps=200):
-    learner = module.LEARNER(cfg, data, [0])
+    learner = module.STACK(cfg, data, [0])
     curve = []
     O.fit(learner, steps, log_every=20, progress=False, on_chunk=lambda s, m: curve.append(float(m[key][0])))
     return curve
@@ -173,7 +173,7 @@ def test_policy_export_matches_the_trained_network(tmp_path):
 
     data = pendulum_data()
     for module in (bc, advil, valuedice):
-        learner = module.LEARNER(small(module, steps=5), data, [0, 1])
+        learner = module.STACK(small(module, steps=5), data, [0, 1])
         O.fit(learner, 5, log_every=5, progress=False)
         obs = data.dataset.pairs()[0][:8]
         policy = learner.policy(1)
@@ -194,7 +194,7 @@ def test_bc_manual_backward_follows_the_autograd_path(seeds):
     data = pendulum_data()
     runs = []
     for manual in (True, False):
-        learner = bc.BC(small(bc), data, seeds)
+        learner = bc.BCStack(small(bc), data, seeds)
         assert learner.manual_backward
         learner.manual_backward = manual
         batches = learner.draw_chunk(20)

@@ -1,6 +1,7 @@
 """`moma train bc|advil|valuedice` and train_run under the experiment runner's context: a run
 folder with metrics, evaluations, a policy that loads with one call, and exact resume."""
 
+from moma.experiments import trainers
 import json
 import logging
 
@@ -29,7 +30,7 @@ def test_moma_train_writes_a_run_folder(algo, demos, tmp_path):
     out = tmp_path / algo
     code = main(["train", algo, "--env", "Pendulum-v1", "--demos", str(demos), "--n-trajs", "3", "--seed", "1",
                  "--steps", "40", "--log-every", "20", "--eval-episodes", "1", "--hidden", "16,16",
-                 "--batch-size", "32", "--no-progress", "--out", str(out)])
+                 "--batch-size", "32", "--progress", "false", "--out", str(out)])
     assert code == 0
     policy = load_policy(out / "policy.zip")
     assert policy.act(np.zeros(3)).shape == (1,)
@@ -44,7 +45,7 @@ def test_train_errors_name_the_problem(demos, tmp_path):
     from moma.cli import main
 
     code = main(["train", "bc", "--env", "Pendulum-v1", "--demos", str(demos), "--n-trajs", "9",
-                 "--steps", "5", "--no-progress", "--out", str(tmp_path / "x")])
+                 "--steps", "5", "--progress", "false", "--out", str(tmp_path / "x")])
     assert code != 0
 
 
@@ -65,27 +66,27 @@ def test_resume_continues_exactly(demos, tmp_path, monkeypatch):
 
     whole = tmp_path / "whole"
     ctx = _context(spec, whole)
-    bc.train_run(spec, ctx)
+    trainers.train_run(spec, ctx)
     ctx.logger.close()
 
     broken = tmp_path / "broken"
-    real = bc.BC.update
+    real = bc.BCStack.update
 
     def crash(self, step, batch):
         if step == 45:
             raise RuntimeError("killed")
         return real(self, step, batch)
 
-    monkeypatch.setattr(bc.BC, "update", crash)
+    monkeypatch.setattr(bc.BCStack, "update", crash)
     ctx = _context(spec, broken)
     with pytest.raises(RuntimeError):
-        bc.train_run(spec, ctx)
+        trainers.train_run(spec, ctx)
     ctx.logger.close()
-    monkeypatch.setattr(bc.BC, "update", real)
+    monkeypatch.setattr(bc.BCStack, "update", real)
     checkpoint = load_checkpoint_file(broken / "checkpoint.pt")
     assert checkpoint["state"]["step"] == 40
     ctx = _context(spec, broken, checkpoint)
-    bc.train_run(spec, ctx)
+    trainers.train_run(spec, ctx)
     ctx.logger.close()
     a = torch.load(whole / "policy.pt", weights_only=False)["state"]
     b = torch.load(broken / "policy.pt", weights_only=False)["state"]

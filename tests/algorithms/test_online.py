@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from tests.algorithms.rounds import build
 import logging
 
 import gymnasium as gym
@@ -213,7 +214,8 @@ def final_params(run_dir):
 def run_algorithm(module, spec, run_dir, stop_after=None):
     ctx = make_ctx(spec, run_dir, stop_after)
     try:
-        return module.train_run(spec, ctx)
+        from moma.experiments import trainers
+        return trainers.train_run(spec, ctx)
     finally:
         ctx.logger.close()
 
@@ -242,7 +244,7 @@ def test_policy_conversion_matches_sb3_predictions(pendulum_demos):
     from moma.experiments import RunSpec
 
     spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides=TINY)
-    model = adril.build(spec, adril.Config(**{**TINY, "hidden": (32, 32)}))
+    model = build(adril, spec, adril.Config(**{**TINY, "hidden": (32, 32)}))
     pol = to_moma_policy(model)
     obs = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
     np.testing.assert_allclose(pol.act(obs), model.predict(obs, deterministic=True)[0], rtol=1e-5, atol=1e-6)

@@ -3,6 +3,7 @@ discrete actions (Boltzmann policy), exact resume with DQN's counters."""
 
 from __future__ import annotations
 
+from tests.algorithms.rounds import build
 import numpy as np
 import pytest
 import torch
@@ -45,7 +46,7 @@ def test_defaults_are_table_9():
 
 def test_sac_batches_are_half_expert_with_labels(pendulum_demos):
     spec = RunSpec("sqil", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides=TINY)
-    model = sqil.build(spec, sqil.Config(**{**TINY, "hidden": (32, 32)}))
+    model = build(sqil, spec, sqil.Config(**{**TINY, "hidden": (32, 32)}))
     model.learn(128)  # SB3 fills the buffer through our add() (train_freq 16: 8 rollouts)
     buf = model.replay_buffer
     assert buf.n_learner == 128 and (buf.rounds[:128] == 0).all()
@@ -62,7 +63,7 @@ def test_sac_batches_are_half_expert_with_labels(pendulum_demos):
 
 def test_boltzmann_policy_samples_softmax_of_q(cartpole_demos):
     spec = RunSpec("sqil", "CartPole-v1", data=str(cartpole_demos), n_trajectories=3, overrides=DQN_TINY)
-    model = sqil.build(spec, sqil.Config(**{**DQN_TINY, "discrete_hidden": (16, 16)}))
+    model = build(sqil, spec, sqil.Config(**{**DQN_TINY, "discrete_hidden": (16, 16)}))
     assert model.exploration_rate == 0.0  # all exploration is the Boltzmann policy's
     obs = np.zeros((1, 4), np.float32)
     with torch.no_grad():

@@ -52,7 +52,7 @@ def check_offline_config(cfg: Any, name: str) -> None:
     need(cfg.batch_size >= 1, "batch_size", "at least 1")
     for f in dataclasses.fields(cfg):
         if f.name.startswith("lr"):
-            need(getattr(cfg, f.name) > 0, f.name, "positive")
+            need(getattr(cfg, f.name) >= 0, f.name, "at least 0 (0 freezes that player)")
         if f.name.startswith("hidden"):
             need(len(getattr(cfg, f.name)) >= 1 and all(h >= 1 for h in getattr(cfg, f.name)), f.name, "a list of positive sizes")
     need(cfg.log_every >= 1, "log_every", "at least 1")

@@ -46,6 +46,17 @@ def _scalar(kind: type, optional: bool):
     return parse
 
 
+def _sequence(kind: type):
+    """One or more values, space- or comma-separated (``--hidden 64 64`` or ``--hidden 64,64``)."""
+    one = _scalar(kind, False)
+
+    def parse(text: str):
+        return tuple(one(part) for part in text.split(",") if part)
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
 def add_config_options(parser: argparse.ArgumentParser, config_cls: type, skip: tuple[str, ...] = ()) -> list[str]:
     """One ``--field-name`` option per field of ``config_cls``, typed from its annotation, with
     the field's help and default. Returns the field names added (their defaults are None: given
@@ -66,7 +77,7 @@ def add_config_options(parser: argparse.ArgumentParser, config_cls: type, skip: 
         help_text = f"{text} (default: {_show(default)})".replace("%", "%%")
         flag = "--" + f.name.replace("_", "-")
         if origin is tuple:
-            parser.add_argument(flag, dest=f.name, type=_scalar(args[0], False), nargs="+", default=None, metavar="N", help=help_text)
+            parser.add_argument(flag, dest=f.name, type=_sequence(args[0]), nargs="+", default=None, metavar="N", help=help_text)
         elif hint in (int, float, bool, str):
             metavar = {int: "INT", float: "FLOAT", bool: "BOOL", str: "TEXT"}[hint] + ("|none" if optional else "")
             parser.add_argument(flag, dest=f.name, type=_scalar(hint, optional), default=None, metavar=metavar, help=help_text)
@@ -115,7 +126,11 @@ def run(args: argparse.Namespace, name: str, fields: tuple[str, ...]) -> int:
     from moma.experiments.runner import execute_job, make_job
 
     cls = get_learner(name)
-    overrides = {f: (list(v) if isinstance(v, tuple | list) else v) for f in fields if (v := getattr(args, f)) is not None}
+    overrides = {}
+    for f in fields:
+        v = getattr(args, f)
+        if v is not None:
+            overrides[f] = [x for part in v for x in part] if isinstance(v, list) else v
     if args.seed < 0:
         raise ConfigError(f"--seed must be at least 0, got {args.seed}")
     n_trajs = getattr(args, "n_trajs", None)

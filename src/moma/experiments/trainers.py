@@ -23,7 +23,7 @@ def build_learner(spec: RunSpec, ctx: RunContext | None = None):
     demos = None
     if "demos" in cls.needs:
         if spec.data is None:
-            raise ConfigError(f"{spec.algorithm} learns from demonstrations: give the spec's data (moma train {spec.algorithm} --demos FILE)")
+            raise ConfigError(f"{spec.algorithm} needs demonstrations: give the spec's data (moma train {spec.algorithm} --demos FILE)")
         demos = load_demos(spec.data, trusted=spec.trusted, env_id=spec.env)
         k = spec.n_trajectories or getattr(cfg, "n_trajectories", None)
         if k:

@@ -177,7 +177,8 @@ def train(
             driver.evaluate(learner, schedule.total if schedule.nominal else learner.step)
         policy = learner.policy
         if folder is not None:
-            folder.save_policy(policy)
+            folder.save_policy(policy)  # policy.zip: moma.load_policy
+            folder.save_policy({"config": policy.config(), "state_dict": policy.state_dict()})  # policy.pt: its tensors
         last = driver.evals[-1]
         metrics = {**learner.final_metrics(), "final_return": float(last["mean"]), "final_return_se": float(last["se"]),
                    "best_return": float(max(e["mean"] for e in driver.evals)), "steps": float(learner.step)}
