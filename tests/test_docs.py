@@ -1,0 +1,261 @@
+"""The documentation's code runs: every ```python block of README.md and docs/**/*.md.
+
+Each page's blocks run in order in one namespace (a later block may use an earlier block's names),
+inside a fresh temporary working directory of the page's own, with ``MPLBACKEND=Agg``, moma's
+cache and Minari's dataset folder inside it, and one torch thread. One test per block, so a
+failure names the page and the block number (and the block's line), and running one block alone
+first runs those before it.
+
+Fence words after ``python`` say what a block needs:
+
+- ``python api``: the learner API (``moma.BC``, ``moma.train``, ...); skipped, saying so, while
+  ``moma`` has no ``BC``. Such blocks sit only in "Usage" sections and in getting-started's first
+  training run (checked below), and no other block uses their names.
+- ``python paper``: the paper's released data (``../shared/data/paper-experts``, relative to the
+  repository root); skipped where it is absent. A block that names ``paper-experts`` counts as
+  one too (the README cannot carry the word). The working directory is laid out so that the
+  relative path resolves: ``<tmp>/work`` with ``<tmp>/shared/data/paper-experts`` beside it.
+
+Other fenced blocks (bash, text, ...) are not run. ``SLOW_PAGES`` are marked slow (``make
+test-slow``), with the reason, to keep this file at about a minute in the default suite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import os
+import re
+import traceback
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+
+#: Pages whose blocks take minutes: run by ``make test-slow`` only.
+SLOW_PAGES = {
+    "README.md": "its tour evaluates the paper's HalfCheetah expert for 10 episodes (about a minute on two busy cores)",
+}
+
+_OPEN = re.compile(r"^(?P<indent>[ \t]*)(?P<fence>`{3,}|~{3,})\s*(?P<info>[^`]*)$")
+
+
+@dataclasses.dataclass(frozen=True)
+class Block:
+    page: str  # path relative to the repository root
+    number: int  # 1-based among the page's python blocks
+    line: int  # line of the opening fence
+    code: str
+    tags: frozenset[str]
+    heading: str  # the nearest heading above the block
+
+    @property
+    def needs_api(self) -> bool:
+        return "api" in self.tags
+
+    @property
+    def needs_paper(self) -> bool:
+        return "paper" in self.tags or "paper-experts" in self.code
+
+
+def extract_blocks(text: str, page: str) -> list[Block]:
+    """The ```python blocks of a markdown text, with their fence words and headings."""
+    blocks: list[Block] = []
+    lines = text.splitlines()
+    heading = ""
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        m = _OPEN.match(line)
+        if not m:
+            if line.startswith("#"):
+                heading = line.lstrip("#").strip()
+            i += 1
+            continue
+        fence, indent = m.group("fence"), m.group("indent")
+        words = m.group("info").split()
+        body: list[str] = []
+        j = i + 1
+        close = re.compile(rf"^[ \t]*{re.escape(fence[0])}{{{len(fence)},}}\s*$")
+        while j < len(lines) and not close.match(lines[j]):
+            body.append(lines[j][len(indent):] if lines[j].startswith(indent) else lines[j].lstrip())
+            j += 1
+        if words and words[0] == "python":
+            blocks.append(Block(page, len(blocks) + 1, i + 1, "\n".join(body) + "\n", frozenset(words[1:]), heading))
+        i = j + 1
+    return blocks
+
+
+def pages() -> list[Path]:
+    return [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
+
+
+def all_blocks() -> list[Block]:
+    out = []
+    for path in pages():
+        out.extend(extract_blocks(path.read_text(encoding="utf-8"), path.relative_to(ROOT).as_posix()))
+    return out
+
+
+def api_available() -> bool:
+    import moma
+
+    return hasattr(moma, "BC")
+
+
+def paper_data() -> Path | None:
+    from moma.paths import paper_experts_dir
+
+    return paper_experts_dir()
+
+
+class PageRun:
+    """One page's namespace and working directory; blocks run in order, each at most once."""
+
+    def __init__(self, page: str, base: Path):
+        self.page = page
+        self.base = base
+        self.work = base / "work"
+        self.work.mkdir(parents=True)
+        paper = paper_data()
+        if paper is not None:
+            (base / "shared" / "data").mkdir(parents=True)
+            (base / "shared" / "data" / "paper-experts").symlink_to(paper, target_is_directory=True)
+        self.namespace: dict = {"__name__": "__docs__"}
+        self.outcomes: dict[int, str | None] = {}  # block number -> None (ran), or why it did not
+
+    def why_skip(self, block: Block) -> str | None:
+        if block.needs_api and not api_available():
+            return "library API not yet available"
+        if block.needs_paper and paper_data() is None:
+            return "the paper's data (../shared/data/paper-experts) is not on this machine"
+        return None
+
+    def run(self, block: Block, earlier: list[Block], monkeypatch) -> None:
+        import torch
+
+        # One torch thread, as `moma demo` does: the examples' tiny networks run fastest on one,
+        # and two spin against each other on a busy machine (PPO on CartPole 13x slower here).
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            self._run(block, earlier, monkeypatch)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _run(self, block: Block, earlier: list[Block], monkeypatch) -> None:
+        monkeypatch.chdir(self.work)
+        monkeypatch.setenv("MPLBACKEND", "Agg")
+        monkeypatch.setenv("MOMA_CACHE", str(self.base / "cache"))
+        monkeypatch.setenv("MINARI_DATASETS_PATH", str(self.base / "minari"))
+        for b in earlier:  # blocks before this one that have not run yet (this block run alone)
+            if b.number not in self.outcomes:
+                self._execute(b, fail=False)
+        failed = [n for n, why in self.outcomes.items() if why and why.startswith("failed")]
+        if failed:
+            pytest.skip(f"block {failed[0]} of {self.page} failed before this one")
+        why = self.why_skip(block)
+        if why:
+            self.outcomes[block.number] = why
+            pytest.skip(why)
+        self._execute(block, fail=True)
+
+    def _execute(self, block: Block, fail: bool) -> None:
+        why = self.why_skip(block)
+        if why:
+            self.outcomes[block.number] = why
+            return
+        try:
+            exec(compile(block.code, f"{block.page}, block {block.number}", "exec"), self.namespace)
+        except BaseException as err:  # noqa: BLE001 (any failure is the block's, SystemExit included)
+            self.outcomes[block.number] = "failed"
+            if not fail:
+                return
+            tb = "".join(traceback.format_exception(err))
+            pytest.fail(f"{block.page}, block {block.number} (line {block.line}, under '{block.heading}') "
+                        f"raised {type(err).__name__}: {err}\n\n{block.code}\n{tb}", pytrace=False)
+        self.outcomes[block.number] = None
+
+
+BLOCKS = all_blocks()
+_RUNS: dict[str, PageRun] = {}
+
+
+def _param(block: Block):
+    marks = [pytest.mark.slow] if block.page in SLOW_PAGES else []
+    return pytest.param(block, id=f"{block.page}-{block.number}", marks=marks)
+
+
+@pytest.mark.parametrize("block", [_param(b) for b in BLOCKS])
+def test_block_runs(block: Block, tmp_path_factory, monkeypatch):
+    if block.page not in _RUNS:
+        _RUNS[block.page] = PageRun(block.page, tmp_path_factory.mktemp(re.sub(r"\W", "_", block.page)))
+    earlier = [b for b in BLOCKS if b.page == block.page and b.number < block.number]
+    _RUNS[block.page].run(block, earlier, monkeypatch)
+
+
+# -- the rules the blocks follow ---------------------------------------------------------------
+
+
+def test_blocks_are_found():
+    """The parser sees the pages' blocks (a regression here would make the test above vacuous)."""
+    by_page = {b.page for b in BLOCKS}
+    for page in ("docs/tabular.md", "docs/concepts.md", "docs/experiments.md", "docs/getting-started.md"):
+        assert page in by_page, f"{page} has no python block"
+
+
+def test_extract_blocks_reads_fences_words_and_headings():
+    text = "# A\n```python\nx = 1\n```\n## Usage\n````python api\ny = 2\n```\nstill y\n````\n```bash\nls\n```\n  ```python paper\n  z = 3\n  ```\n"
+    blocks = extract_blocks(text, "p.md")
+    assert [(b.number, b.heading, sorted(b.tags)) for b in blocks] == [(1, "A", []), (2, "Usage", ["api"]), (3, "Usage", ["paper"])]
+    assert blocks[1].code == "y = 2\n```\nstill y\n"
+    assert blocks[2].code == "z = 3\n" and blocks[2].needs_paper
+
+
+def test_api_blocks_only_in_usage_sections():
+    """``python api`` blocks live in "Usage" sections (and getting-started's first training run),
+    so that every other block runs today."""
+    for b in BLOCKS:
+        if b.needs_api:
+            assert "usage" in b.heading.lower() or (b.page == "docs/getting-started.md" and "first training run" in b.heading.lower()), (
+                f"{b.page}, block {b.number} (line {b.line}) is a python api block under '{b.heading}'"
+            )
+
+
+def test_every_algorithm_page_has_usage_and_config_table():
+    names = ("bc", "valuedice", "advil", "gail", "sqil", "adril", "dagger", "daequil")
+    for name in names:
+        text = (DOCS / "algorithms" / f"{name}.md").read_text(encoding="utf-8")
+        assert re.search(r"^## Usage", text, re.M), f"algorithms/{name}.md has no Usage section"
+        assert f"<!-- config-table: moma.algorithms.{name}.Config -->" in text, f"algorithms/{name}.md has no Config table"
+        assert any(b.needs_api for b in extract_blocks(text, name)), f"algorithms/{name}.md has no python api example"
+
+
+def _hooks():
+    spec = importlib.util.spec_from_file_location("moma_docs_hooks", DOCS / "hooks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_config_tables_list_every_field():
+    hooks = _hooks()
+    for name in ("bc", "valuedice", "advil", "gail", "sqil", "adril", "dagger", "daequil"):
+        path = f"moma.algorithms.{name}.Config"
+        table = hooks.config_table(path)
+        cls = hooks.resolve(path)
+        for f in dataclasses.fields(cls):
+            row = next((r for r in table.splitlines() if r.startswith(f"| `{f.name}` |")), None)
+            assert row is not None, f"{path}: no row for {f.name}"
+            assert not row.endswith("|  |"), f"{path}.{f.name}: no help text (metadata or comment)"
+
+
+def test_config_table_marker_errors():
+    hooks = _hooks()
+    with pytest.raises(TypeError, match="not a dataclass"):
+        hooks.config_table("moma.tabular.payoffs.payoff")
+    with pytest.raises(ModuleNotFoundError):
+        hooks.config_table("moma.nonexistent.Config")
+    assert os.path.basename(hooks.__file__) == "hooks.py"
