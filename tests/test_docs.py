@@ -16,8 +16,8 @@ Fence words after ``python`` say what a block needs:
   one too (the README cannot carry the word). The working directory is laid out so that the
   relative path resolves: ``<tmp>/work`` with ``<tmp>/shared/data/paper-experts`` beside it.
 
-Other fenced blocks (bash, text, ...) are not run. ``SLOW_PAGES`` are marked slow (``make
-test-slow``), with the reason, to keep this file at about a minute in the default suite.
+Other fenced blocks (bash, text, ...) are not run. The examples use tiny budgets: the whole file
+takes well under a minute on two busy cores.
 """
 
 from __future__ import annotations
@@ -33,11 +33,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-
-#: Pages whose blocks take minutes: run by ``make test-slow`` only.
-SLOW_PAGES = {
-    "README.md": "its tour evaluates the paper's HalfCheetah expert for 10 episodes (about a minute on two busy cores)",
-}
 
 _OPEN = re.compile(r"^(?P<indent>[ \t]*)(?P<fence>`{3,}|~{3,})\s*(?P<info>[^`]*)$")
 
@@ -183,12 +178,7 @@ BLOCKS = all_blocks()
 _RUNS: dict[str, PageRun] = {}
 
 
-def _param(block: Block):
-    marks = [pytest.mark.slow] if block.page in SLOW_PAGES else []
-    return pytest.param(block, id=f"{block.page}-{block.number}", marks=marks)
-
-
-@pytest.mark.parametrize("block", [_param(b) for b in BLOCKS])
+@pytest.mark.parametrize("block", [pytest.param(b, id=f"{b.page}-{b.number}") for b in BLOCKS])
 def test_block_runs(block: Block, tmp_path_factory, monkeypatch):
     if block.page not in _RUNS:
         _RUNS[block.page] = PageRun(block.page, tmp_path_factory.mktemp(re.sub(r"\W", "_", block.page)))
