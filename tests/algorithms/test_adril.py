@@ -83,7 +83,8 @@ def test_restarts_warm_up_again_as_repeated_learn_calls_do(pendulum_demos, tmp_p
     112, 208, 304 and 400 cross a multiple of 100, so SB3 waits 50 steps after each before its next
     update. Updates follow the rollouts ending at 64, 80, 96; 176, 192; 272, 288; 368, 384:
     9 updates of 2 gradient steps (44 without restarts)."""
-    from moma.algorithms.online import run_learner
+    import moma
+    from moma.experiments.trainers import build_learner
 
     from .test_online import make_ctx
 
@@ -91,10 +92,10 @@ def test_restarts_warm_up_again_as_repeated_learn_calls_do(pendulum_demos, tmp_p
         spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2,
                        overrides={**TINY, "f_update_freq": 100, "restart_every": restart_every})
         ctx = make_ctx(spec, tmp_path / str(restart_every))
-        cfg = ctx.config(adril.Config())
-        model = build(adril, spec, cfg)
+        learner = build_learner(spec, ctx)
+        model = learner.model
         try:
-            run_learner(model, spec, cfg, ctx)
+            moma.train(learner, folder=ctx, verbose=False)
         finally:
             ctx.logger.close()
         assert model._n_updates == n_updates

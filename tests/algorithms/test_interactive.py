@@ -149,22 +149,18 @@ def test_rounds_resume_from_a_checkpoint_exactly(tmp_path):
 
 
 def test_cli_trains_and_reports(tmp_path, capsys):
-    import argparse
+    from moma.cli import main
 
-    from moma.algorithms import cli
-
-    parser = argparse.ArgumentParser()
-    cli.register(parser.add_subparsers())
-    args = parser.parse_args(["train", "dagger", "--env", FOREST, "--rounds", "2", "--steps", "100",
-                              "--trajs-per-round", "2", "--eval-episodes", "1", "--seed", "1", "--out", str(tmp_path)])
-    assert args.func(args) == 0
+    assert main(["train", "dagger", "--env", FOREST, "--rounds", "2", "--steps", "100", "--trajs-per-round", "2",
+                 "--eval-episodes", "1", "--seed", "1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "round" in out and "policy.zip" in out
+    assert "rounds" in out and "policy.zip" in out
     assert list(tmp_path.glob("runs/*/policy.zip"))
-    args = parser.parse_args(["train", "daequil", "--env", FOREST, "--rounds", "1", "--pi-steps", "10", "--f-steps", "10",
-                              "--forest-crash", "nope", "--trajs-per-round", "1", "--eval-episodes", "1", "--out", str(tmp_path)])
-    with pytest.raises(ConfigError, match="forest_crash"):
-        args.func(args)
+    assert main(["train", "daequil", "--env", FOREST, "--rounds", "1", "--pi-steps", "10", "--f-steps", "10",
+                 "--forest-crash", "nope", "--trajs-per-round", "1", "--eval-episodes", "1", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "forest_crash" in err and len(err.strip().splitlines()) == 2  # the error and the --debug hint
+    assert len(list(tmp_path.glob("runs/*"))) == 1  # nothing started for the refused run
 
 
 def test_forest_figure_runs_through_the_runner_report_and_figure4(tmp_path):

@@ -1,7 +1,6 @@
 """`moma train bc|advil|valuedice` and train_run under the experiment runner's context: a run
 folder with metrics, evaluations, a policy that loads with one call, and exact resume."""
 
-from moma.experiments import trainers
 import json
 import logging
 
@@ -11,6 +10,7 @@ import torch
 
 from moma.algorithms import bc
 from moma.data import save_demos
+from moma.experiments import trainers
 
 from .test_offline import one_thread, pendulum_data  # noqa: F401  (one_thread: autouse)
 
@@ -32,6 +32,7 @@ def test_moma_train_writes_a_run_folder(algo, demos, tmp_path):
                  "--steps", "40", "--log-every", "20", "--eval-episodes", "1", "--hidden", "16,16",
                  "--batch-size", "32", "--progress", "false", "--out", str(out)])
     assert code == 0
+    (out,) = (out / "runs").iterdir()  # the store's folder of this run
     policy = load_policy(out / "policy.zip")
     assert policy.act(np.zeros(3)).shape == (1,)
     evals = [json.loads(line) for line in (out / "evals.jsonl").read_text().splitlines()]
@@ -84,11 +85,13 @@ def test_resume_continues_exactly(demos, tmp_path, monkeypatch):
     ctx.logger.close()
     monkeypatch.setattr(bc.BCStack, "update", real)
     checkpoint = load_checkpoint_file(broken / "checkpoint.pt")
-    assert checkpoint["state"]["step"] == 40
+    assert checkpoint["state"]["learner"]["step"] == 40
     ctx = _context(spec, broken, checkpoint)
     trainers.train_run(spec, ctx)
     ctx.logger.close()
-    a = torch.load(whole / "policy.pt", weights_only=False)["state"]
-    b = torch.load(broken / "policy.pt", weights_only=False)["state"]
-    for x, y in zip(a["weights"] + a["biases"], b["weights"] + b["biases"]):
+    from moma.training.state import load_state
+
+    a = load_state(whole / "policy.pt")["state_dict"]
+    b = load_state(broken / "policy.pt")["state_dict"]
+    for x, y in zip(a.values(), b.values()):
         assert torch.equal(x, y)

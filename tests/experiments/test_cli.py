@@ -61,12 +61,11 @@ def test_a_figure_whose_trainer_is_missing_fails_in_one_line(tmp_path, capsys, m
     )
     monkeypatch.setitem(registry._FIGURES, "needs-missing", missing)
     monkeypatch.setitem(registry._TRAINERS, "not-written", "moma.algorithms.not_written:train_run")
-    monkeypatch.setitem(registry._PLANNED, "not-written", ("moma.algorithms.not_written:train_run", "issue 99 (a test)"))
     out = tmp_path / "never"
     assert main(["reproduce", "needs-missing", "--out", str(out)]) == 1
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith("moma: error: TrainerNotAvailable: figure 'needs-missing' needs the trainer")
-    assert "issue 99" in err[0] and "will add" in err[0]
+    assert "moma.algorithms.not_written:train_run" in err[0] and "not written yet" in err[0]
     assert not out.exists()  # nothing written
 
 

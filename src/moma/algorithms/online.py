@@ -658,6 +658,9 @@ class OnlineLearner(Learner):
         self.observation_space, self.action_space = env_spaces(self.env_id)
         self.demos.check_spaces(self.observation_space, self.action_space)
         self.model, self.extra = self.build()
+        # SB3's learning_starts as built: restarts wait this long again (the model's own counter is
+        # moved ahead at each restart, and restored with a checkpoint)
+        self._warmup = int(getattr(self.model, "learning_starts", 0))
         self._boundaries = 0  # checkpoints taken
         self._restored_ep_info: list | None = None
 
@@ -668,7 +671,7 @@ class OnlineLearner(Learner):
         """The learner's own SB3 callbacks, run after moma's (GAIL's discriminator steps)."""
         cfg = self.config
         if isinstance(cfg, OffPolicyConfig) and cfg.restart_every is not None:
-            return [RestartCallback(cfg.restart_every, self.model.learning_starts, self.seed)]
+            return [RestartCallback(cfg.restart_every, self._warmup, self.seed)]
         return []
 
     @property

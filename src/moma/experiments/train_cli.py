@@ -155,8 +155,27 @@ def run(args: argparse.Namespace, name: str, fields: tuple[str, ...]) -> int:
     if outcome.get("skipped"):
         console.print(f"{name}: run {spec.run_id} is already complete in {run_dir} (--overwrite to train it again)")
         return 0
+    _print_evals(run_dir, f"{name} on {args.env}, seed {args.seed}", cls.unit)
     metrics = outcome.get("metrics", {})
     shown = ", ".join(f"{k}={metrics[k]:.4g}" for k in ("final_return", "final_return_se", "best_return", "steps") if k in metrics)
     console.print(f"[bold green]{name} done[/]: {shown}")
     console.print(f"run folder {run_dir}: policy.zip (moma.load_policy), evals.jsonl, metrics.csv, TensorBoard events")
     return 0
+
+
+def _print_evals(run_dir: Path, title: str, unit: str) -> None:
+    """The run's learning curve: J at every evaluation."""
+    from rich.table import Table
+
+    from moma.console import console
+    from moma.logging import read_jsonl
+
+    path = run_dir / "evals.jsonl"
+    if not path.exists():
+        return
+    table = Table(title=title)
+    for col in (unit, "J mean", "std. error", "episodes"):
+        table.add_column(col, justify="right")
+    for p in read_jsonl(path):
+        table.add_row(f"{p['step']:,}", f"{p['mean']:.1f}", f"{p['se']:.1f}", str(p["n"]))
+    console.print(table)

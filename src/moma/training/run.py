@@ -122,14 +122,28 @@ class RunFolder:
     def save_policy(self, obj: Any) -> Path:
         """Save the final policy atomically, in the form that loads back with one call.
 
-        A ``MomaPolicy`` becomes ``policy.zip`` (``moma.policies.load_policy``); anything else
-        (tensors and plain data) becomes ``policy.pt`` (``moma.training.state.load_state``)."""
+        A ``MomaPolicy`` becomes ``policy.zip`` (``moma.policies.load_policy``), a Stable-Baselines3
+        model its own ``policy.zip`` (``moma.experts.load_expert``); anything else (tensors and
+        plain data) becomes ``policy.pt`` (``moma.training.state.load_state``)."""
         from moma.policies import MomaPolicy
         from moma.training.state import save_state
 
         if isinstance(obj, MomaPolicy):
             return obj.save(self.run_dir / POLICY_ZIP)
+        if _is_sb3_model(obj):
+            tmp = self.run_dir / f".{POLICY_ZIP}.tmp.zip"
+            obj.save(tmp)
+            os.replace(tmp, self.run_dir / POLICY_ZIP)
+            return self.run_dir / POLICY_ZIP
         return save_state(self.policy_path, obj)
+
+
+def _is_sb3_model(obj: Any) -> bool:
+    try:
+        from stable_baselines3.common.base_class import BaseAlgorithm
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(obj, BaseAlgorithm)
 
 
 def eval_point(step: int, returns: Sequence[float], **extra: float) -> dict[str, Any]:
