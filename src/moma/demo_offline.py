@@ -40,7 +40,7 @@ def section(ctx) -> str:
         data = O.prepare_data(dataset.first(k), ctx.env_id)
         for name, (module, cfg) in configs.items():
             t0 = time.time()
-            learner = module.train_stacked(cfg, data, seeds)
+            learner = getattr(module, name).train_stacked(cfg, data, seeds)
             seconds[name] += time.time() - t0
             results[name][k] = [evaluate(learner.policy(i), ctx.env_id, n_episodes=10, seed=10_000 + 100 * i).mean
                                 for i in range(len(seeds))]

@@ -24,7 +24,7 @@ def test_bc_learns_cartpole_from_moma_demos():
     demos = collect_demos(_Balancer(), "CartPole-v1", 5, seed=0)
     assert demos.returns.mean() == 500
     data = O.prepare_data(demos, "CartPole-v1")
-    learner = bc.train_stacked(bc.Config(steps=3000, progress=False), data, seeds=[0])
+    learner = bc.BC.train_stacked(bc.Config(steps=3000, progress=False), data, seeds=[0])
     result = evaluate(learner.policy(0), "CartPole-v1", n_episodes=10)
     assert result.mean >= 450, result
 
@@ -38,5 +38,5 @@ def test_bc_learns_pendulum_swing_up_better_than_random(paper_dir):
 
     torch.set_num_threads(1)
     data = O.load_data(paper_dir / "Pendulum-v0" / "demos.npz", "Pendulum-v1", 10, trusted=True)
-    learner = bc.train_stacked(bc.Config(steps=5000, progress=False), data, seeds=[0])
+    learner = bc.BC.train_stacked(bc.Config(steps=5000, progress=False), data, seeds=[0])
     assert evaluate(learner.policy(0), "Pendulum-v1", n_episodes=10).mean > -600

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from moma.algorithms.online import OffPolicyConfig, OnlineLearner, check_offpolicy_config, expert_rows, make_offpolicy_learner
+from moma.algorithms.online import OffPolicyConfig, OffPolicyLearner, check_offpolicy_config
 from moma.config import field
 from moma.errors import ConfigError
 from moma.game.online import WEIGHTINGS
@@ -69,13 +69,10 @@ def buffer_kwargs(cfg: Config, expert) -> dict:
     )
 
 
-class AdRIL(OnlineLearner):
+class AdRIL(OffPolicyLearner):
     """AdRIL as a moma learner: ``AdRIL(env, demos=..., config=AdRIL.Config(...), seed=0).learn(n)``."""
 
     name = NAME
     Config = Config
 
-    def build(self):
-        check_config(self.config)
-        rows = expert_rows(self.demos, self.action_space)
-        return make_offpolicy_learner(self.env_id, self.config, self.seed, buffer_kwargs(self.config, rows)), None
+    buffer_kwargs = staticmethod(buffer_kwargs)

@@ -30,7 +30,7 @@ from typing import Any, Sequence
 import torch
 
 from moma.algorithms import offline as O
-from moma.algorithms.offline import field
+from moma.config import field
 from moma.game.offline import advil_f_loss, advil_pi_loss
 from moma.game.penalties import gradient_norm_penalty, orthogonal_penalty
 
@@ -181,14 +181,6 @@ class AdVILStack:
         O.load_adam_state(self.opt_pi, state["opt_pi"])
         O.load_adam_state(self.opt_f, state["opt_f"])
         self.random.load_state_dict(state["random"])
-
-
-def train_stacked(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> AdVILStack:
-    """Train len(seeds) AdVIL learners stacked in this process; returns the learner
-    (``learner.policy(k)`` is seed k's policy)."""
-    learner = AdVILStack(cfg, data, seeds)
-    O.fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=NAME)
-    return learner
 
 
 #: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.

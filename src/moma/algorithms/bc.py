@@ -18,7 +18,7 @@ from typing import Any, Sequence
 import torch
 
 from moma.algorithms import offline as O
-from moma.algorithms.offline import field
+from moma.config import field
 from moma.game.offline import bc_cross_entropy, bc_gaussian_nll, bc_mse_loss
 
 NAME = "bc"
@@ -128,15 +128,6 @@ class BCStack:
                 self.log_std.copy_(state["log_std"])
         O.load_adam_state(self.opt, state["opt"])
         self.random.load_state_dict(state["random"])
-
-
-
-
-def train_stacked(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> BCStack:
-    """Train len(seeds) BC learners stacked in this process; ``learner.policy(k)`` is seed k's."""
-    learner = BCStack(cfg, data, seeds)
-    O.fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=NAME)
-    return learner
 
 
 #: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.

@@ -34,7 +34,6 @@ from typing import Any, Callable, ClassVar, Sequence
 import numpy as np
 import torch
 
-from moma.config import field  # noqa: F401  (the offline Configs' field)
 from moma.data import ActionScaler, Dataset, Normalizer, load_demos
 from moma.errors import ConfigError
 from moma.training.learner import CallbackList, Learner
@@ -456,6 +455,15 @@ class OfflineLearner(Learner):
         self._sums: dict[str, torch.Tensor] = {}
         self.last_metrics: dict[str, float] = {}
         self.choice: str = "last"
+
+    @classmethod
+    def train_stacked(cls, cfg: Any, data: OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> Any:
+        """Train len(seeds) networks of ``Stack`` in this process on prepared ``data``, for
+        ``cfg.steps`` updates (seed k draws exactly as a run of that seed alone); returns the
+        stack (``stack.policy(k)`` is seed k's policy)."""
+        stack = cls.Stack(cfg, data, seeds)
+        fit(stack, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=cls.name)
+        return stack
 
     @property
     def step(self) -> int:

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import dataclasses
 import random
-import time
 from typing import Any, Callable
 
 import gymnasium as gym
@@ -41,7 +40,6 @@ import torch
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
-from stable_baselines3.common.utils import get_device
 
 from moma.config import field
 from moma.errors import ConfigError, DataError
@@ -736,3 +734,16 @@ class OnlineLearner(Learner):
         if self.extra is not None and state.get("extra") is not None:
             self.extra.load_state_dict(state["extra"])
         self._boundaries = int(state["boundaries"])
+
+
+class OffPolicyLearner(OnlineLearner):
+    """SQIL and AdRIL: SAC (or soft Q-learning DQN) whose replay buffer is an
+    ``ImitationReplayBuffer`` holding the expert's rows; ``buffer_kwargs(cfg, rows)`` says how it
+    labels and samples them."""
+
+    buffer_kwargs: Callable[[Any, ExpertRows], dict]
+
+    def build(self):
+        rows = expert_rows(self.demos, self.action_space)
+        kwargs = type(self).buffer_kwargs(self.config, rows)
+        return make_offpolicy_learner(self.env_id, self.config, self.seed, kwargs), None

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 
 from moma.config import field
-from moma.algorithms.online import OffPolicyConfig, OnlineLearner, check_offpolicy_config, expert_rows, make_offpolicy_learner
+from moma.algorithms.online import OffPolicyConfig, OffPolicyLearner
 
 NAME = "sqil"
 
@@ -29,13 +29,10 @@ def buffer_kwargs(cfg: Config, expert) -> dict:
     return dict(expert=expert, labels="sqil", sampling=cfg.sampling, expert_fraction=cfg.expert_fraction)
 
 
-class SQIL(OnlineLearner):
+class SQIL(OffPolicyLearner):
     """SQIL as a moma learner: ``SQIL(env, demos=..., config=SQIL.Config(...), seed=0).learn(n)``."""
 
     name = NAME
     Config = Config
 
-    def build(self):
-        check_offpolicy_config(self.config)
-        rows = expert_rows(self.demos, self.action_space)
-        return make_offpolicy_learner(self.env_id, self.config, self.seed, buffer_kwargs(self.config, rows)), None
+    buffer_kwargs = staticmethod(buffer_kwargs)

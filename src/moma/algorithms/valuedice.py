@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from moma.algorithms import offline as O
-from moma.algorithms.offline import field
+from moma.config import field
 from moma.game.offline import absorbing_transitions, valuedice_losses, valuedice_objective
 from moma.game.penalties import gradient_norm_penalty, orthogonal_penalty
 
@@ -201,15 +201,6 @@ class ValueDICEStack:
         O.load_adam_state(self.opt_pi, state["opt_pi"])
         O.load_adam_state(self.opt_nu, state["opt_nu"])
         self.random.load_state_dict(state["random"])
-
-
-
-
-def train_stacked(cfg: Config, data: O.OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> ValueDICEStack:
-    """Train len(seeds) ValueDICE learners stacked in this process."""
-    learner = ValueDICEStack(cfg, data, seeds)
-    O.fit(learner, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=NAME)
-    return learner
 
 
 #: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.

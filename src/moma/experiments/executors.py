@@ -8,15 +8,21 @@ which calls ``on_outcome`` in the driver once per job as each finishes.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable
 
 from moma.errors import ConfigError, MomaError
 from moma.experiments.jobs import execute_job, record_lost
-from moma.experiments.store import Store
+from moma.experiments.store import Store, pid_alive
 
 Outcome = dict[str, Any]
 EXECUTORS = ("inprocess", "local", "ray")
@@ -44,13 +50,91 @@ class InProcessExecutor:
             on_outcome(execute_job(job))
 
 
-def _init_worker(threads: int) -> None:
+class WorkerStopped(KeyboardInterrupt):
+    """SIGTERM in a pool worker: raised where its run is, so the run records itself interrupted."""
+
+
+_in_job = False  # in a pool worker: whether execute_job is running (a SIGTERM then stops the run)
+
+
+def _init_worker(threads: int, driver_pid: int) -> None:
     # One pool worker per core: each keeps to its share of threads, or the workers' torch
     # thread pools oversubscribe the machine and all run slower.
     import torch
 
     torch.set_num_threads(threads)
     os.environ["OMP_NUM_THREADS"] = str(threads)
+    # Stopping is the driver's job: on Ctrl-C it stops the workers with SIGTERM, so a worker
+    # ignores SIGINT (a terminal sends it to the whole group) and stops cleanly on SIGTERM.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    _stop_with_parent(driver_pid)
+
+
+def _on_sigterm(signum, frame) -> None:
+    # Once only: a second signal must not cut the run short while it writes its status.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if _in_job:
+        raise WorkerStopped(f"signal {signum}")
+    os._exit(128 + signum)  # idle between runs: nothing to record
+
+
+def _pool_job(job: dict) -> Outcome:
+    """``execute_job`` in a pool worker; a worker stopped by SIGTERM exits once its run has
+    recorded itself interrupted (pending, resumed by the next sweep from its checkpoint)."""
+    global _in_job
+    _in_job = True
+    try:
+        return execute_job(job)
+    except WorkerStopped:
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _in_job = False
+
+
+def _stop_with_parent(driver_pid: int) -> None:
+    """SIGTERM this worker when the driver dies, even by SIGKILL, so that no run trains on
+    unwatched: prctl(PR_SET_PDEATHSIG) on Linux (the parent is the forkserver, which exits with
+    the driver), and everywhere a thread that checks the parent and the driver every second."""
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent or not pid_alive(driver_pid):
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            time.sleep(_WATCH_EVERY_S)
+
+    threading.Thread(target=watch, name="moma-watch-driver", daemon=True).start()
+
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_WATCH_EVERY_S = 1.0
+#: Seconds the driver gives stopped workers to record their runs before it SIGKILLs them.
+STOP_GRACE_S = 5.0
+
+
+def _stop_workers(pool: ProcessPoolExecutor, grace: float = STOP_GRACE_S) -> None:
+    """Cancel the queued runs and stop the workers: SIGTERM (each running run marks itself
+    interrupted), then SIGKILL for any still alive after ``grace`` seconds."""
+    # ProcessPoolExecutor has no public handle on its workers; _processes (pid -> Process) has
+    # been there since Python 3.2. shutdown() drops it, so read it first.
+    pids = list(getattr(pool, "_processes", None) or {})
+    pool.shutdown(wait=False, cancel_futures=True)
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGTERM)
+    deadline = time.monotonic() + grace
+    while any(pid_alive(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    for pid in pids:
+        if pid_alive(pid):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
 
 class LocalPoolExecutor:
@@ -106,10 +190,11 @@ class LocalPoolExecutor:
                 max_workers=min(workers, len(pending)),
                 mp_context=self._context(),
                 initializer=_init_worker,
-                initargs=(self.threads_per_run,),
+                initargs=(self.threads_per_run, os.getpid()),
             )
+            futures: dict = {}
             try:
-                futures = {pool.submit(execute_job, job): job for job in pending}
+                futures = {pool.submit(_pool_job, job): job for job in pending}
                 pending = []
                 not_done = set(futures)
                 while not_done:
@@ -127,11 +212,20 @@ class LocalPoolExecutor:
                                 pending.append(job)
                         except Exception as err:  # the job could not be sent or its result read
                             on_outcome(record_lost(store, job, f"{type(err).__name__}: {err}"))
-            except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)
+            except BaseException:  # Ctrl-C, SIGTERM: stop the workers too, or they train on
+                _stop_workers(pool)
+                _mark_interrupted(store, futures.values())
                 raise
             pool.shutdown(wait=True)
         return lost
+
+
+def _mark_interrupted(store: Store, jobs) -> None:
+    """Runs left "running" by a worker that had to be killed: pending, noted interrupted, as a
+    worker that stops in time writes them (the next sweep resumes them from their checkpoints)."""
+    for job in jobs:
+        if store.state(job["run_id"]) == "interrupted":
+            store.update_status(job["run_id"], state="pending", note="interrupted")
 
 
 class RayExecutor:

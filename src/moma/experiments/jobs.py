@@ -77,6 +77,7 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
             resumed=checkpoint is not None,
             error=None,
             traceback=None,
+            note=None,
         )
         log.info("start %d of %s (%s)%s", starts, run_id, job["target"], ", resuming from checkpoint" if checkpoint else "")
         if checkpoint is not None:

@@ -160,7 +160,7 @@ def effective_state(status: dict[str, Any] | None) -> str | None:
     state = status.get("state")
     if state == "running" and status.get("host") == socket.gethostname():
         pid = status.get("pid")
-        if isinstance(pid, int) and not _pid_alive(pid):
+        if isinstance(pid, int) and not pid_alive(pid):
             return "interrupted"
     return state
 
@@ -203,7 +203,8 @@ def _read_json(path: Path) -> Any:
         return None
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
