@@ -93,6 +93,7 @@ nav:
   - Results: results.md
   - API reference:
       - Overview: api/index.md
+      - moma.training: api/training.md
       - moma.data: api/data.md
       - moma.experts: api/experts.md
       - moma.evaluation: api/evaluation.md

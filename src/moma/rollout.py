@@ -14,11 +14,16 @@ on the truncated LunarLander).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from moma.data.rounds import RoundData
 from moma.data.trajectory import Trajectory
+from moma.errors import ConfigError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from moma.experts.interactive import InteractiveExpert
 
 
 def as_action_fn(actor: Any, deterministic: bool = True, rng: np.random.Generator | None = None) -> Callable[[np.ndarray], np.ndarray]:
@@ -134,3 +139,83 @@ def _finish(buf: dict, terminated: bool, truncated: bool, seed: int, info: dict,
     full = None if buf["full"][0] is None else np.asarray(buf["full"])
     infos = buf["infos"] if keep_infos else [info]
     return Episode(traj, full, infos)
+
+
+# -- interactive rounds ---------------------------------------------------------------------------
+
+def learner_view(env_id: str) -> Callable[[np.ndarray], np.ndarray]:
+    """Maps a batch of full states to what the learner sees (TruncateObservation: the first dims)."""
+    from moma.envs import make_env
+
+    env = make_env(env_id)
+    try:
+        keep = env.get_wrapper_attr("keep")
+    except AttributeError:
+        raise ConfigError(f"{env_id}: a beta mixture with an expert that reads the full state needs a "
+                          "TruncateObservation environment") from None
+    finally:
+        env.close()
+    return lambda full: np.asarray(full)[..., :keep]
+
+
+def collect_round(
+    learner: Any,
+    expert: InteractiveExpert,
+    env_id: str,
+    n_episodes: int,
+    round_index: int,
+    seed: int,
+    beta: float = 0.0,
+    rng: np.random.Generator | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> RoundData:
+    """Play ``n_episodes`` (episode k seeded ``seed + k``) and label every visited state.
+
+    beta: at each step the expert's action is executed with probability beta, the learner's
+    otherwise (1: an expert rollout, where the executed actions are the labels; ``learner`` may
+    then be None). The learner's actions at the visited states are recorded when it exists.
+    """
+    if not 0.0 <= beta <= 1.0:
+        raise ConfigError(f"beta must lie in [0, 1], got {beta}")
+    if learner is None and beta < 1.0:
+        raise ConfigError("a round with beta < 1 needs a learner")
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    reads = expert.reads
+    if beta >= 1.0:
+        actor, actor_obs = (lambda obs: expert.label(obs, rng)), reads
+    elif beta <= 0.0:
+        actor, actor_obs = as_action_fn(learner), None
+    else:
+        view = learner_view(env_id) if reads is not None else (lambda x: x)
+        learner_act = as_action_fn(learner)
+
+        def actor(obs):
+            a_learner = np.asarray(learner_act(view(obs)))
+            a_expert = np.asarray(expert.label(obs, rng)).reshape(a_learner.shape).astype(a_learner.dtype)
+            pick = rng.random(len(obs)) < beta
+            return np.where(pick.reshape((-1,) + (1,) * (a_learner.ndim - 1)), a_expert, a_learner)
+
+        actor_obs = reads
+    episodes = run_episodes(actor, env_id, n_episodes, seed=seed, actor_obs=actor_obs, progress=progress)
+    obs = np.concatenate([e.trajectory.obs[: len(e.trajectory.acts)] for e in episodes])
+    executed = np.concatenate([e.trajectory.acts for e in episodes])
+    full = None
+    if episodes[0].full_obs is not None:
+        full = np.concatenate([e.full_obs[: len(e.trajectory.acts)] for e in episodes])
+    if reads is not None and full is None:
+        raise ConfigError(f"the expert reads info[{reads!r}] but {env_id} does not provide it")
+    expert_in = full if reads is not None else obs
+    if beta >= 1.0:
+        labels = executed  # the expert's own rollouts: its executed actions are the labels
+    else:
+        labels = np.asarray(expert.label(expert_in, rng)).reshape(executed.shape).astype(executed.dtype)
+    learner_actions = None if learner is None else np.asarray(as_action_fn(learner)(obs)).reshape(executed.shape)
+    return RoundData(
+        obs=obs.astype(np.float32),
+        full_obs=None if full is None else full.astype(np.float32),
+        learner_actions=learner_actions,
+        expert_actions=labels,
+        round=round_index,
+        returns=np.array([e.ret for e in episodes]),
+        beta=float(beta),
+    )

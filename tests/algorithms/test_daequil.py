@@ -4,6 +4,8 @@ with one discriminator per round, reproducibility."""
 from tests.algorithms.rounds import run_rounds
 import math
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -99,7 +101,7 @@ def test_a_cloned_first_round_has_no_discriminator():
 
 def test_discrete_moments_use_probabilities_and_one_hot_labels():
     first = _round(np.zeros((2, 4)), [0, 1], 0)
-    first.expert_actions = np.array([0, 1])
+    first = dataclasses.replace(first, expert_actions=np.array([0, 1]))
     learner = daequil.DAeQuILCore(daequil.DAeQuIL.config_for("CartPole-v1"), "CartPole-v1", first)
     with torch.no_grad():
         learner.policy.net[-1].weight.zero_()
@@ -116,7 +118,7 @@ def test_the_best_response_increases_its_objective():
     rng = np.random.default_rng(0)
     obs = rng.standard_normal((512, 4)).astype(np.float32)
     data = _round(obs, (obs[:, 2] > 0).astype(np.int64), 0)
-    data.expert_actions = (obs[:, 2] > 0).astype(np.int64)
+    data = dataclasses.replace(data, expert_actions=(obs[:, 2] > 0).astype(np.int64))
     learner = daequil.DAeQuILCore(daequil.DAeQuIL.config_for("CartPole-v1", f_steps=200), "CartPole-v1", data, seed=0)
     obs_t, m_obs, expert_m = learner.round_moments(data)
     from moma.algorithms.interactive import action_representation

@@ -133,3 +133,114 @@ def test_sigterm_stops_a_command_as_an_interrupt_and_the_rerun_resumes(tmp_path)
     assert json.loads((store.run_dir(spec.run_id) / "status.json").read_text())["starts"] == 2
     run_sweep([spec], tmp_path / "ref", executor="inprocess", progress=False, print_plan=False)
     assert results(store.root) == results(tmp_path / "ref")
+
+
+# -- stopping the driver of a pool sweep alone (kill PID, timeout), not its whole group ---------
+
+_REPRODUCE = textwrap.dedent(
+    """
+    import dataclasses, sys
+    from moma import cli
+    from moma.experiments.registry import get_figure, register_figure
+    toy = get_figure("toy")
+    slow = [dataclasses.replace(s, overrides={**s.overrides, "sleep_per_step": 0.01, "checkpoint_every": 20})
+            for s in toy.runs("quick")[:4]]
+    register_figure("toy-slow", dataclasses.replace(toy, name="toy-slow", build_runs=lambda scale: slow))
+    sys.exit(cli.main(["reproduce", "toy-slow", "--executor", sys.argv[2], "--workers", "2",
+                       "--no-progress", "--out", sys.argv[1]]))
+    """
+)
+
+
+def _alive_in_group(pgid: int) -> list[int]:
+    """Pids of the live (not zombie) processes of process group ``pgid``, from /proc."""
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as handle:
+                fields = handle.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":  # fields: state, ppid, pgrp, ...
+            pids.append(int(entry))
+    return pids
+
+
+def _start_reproduce(store: Store, executor: str = "local") -> subprocess.Popen:
+    """``moma reproduce`` of 4 slow toy runs, stopped once a run is past its first checkpoint."""
+    proc = subprocess.Popen([sys.executable, "-c", _REPRODUCE, str(store.root), executor],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 60
+    while not any(s == "running" and (store.run_dir(r) / "checkpoint.pt").exists() for r, s in _states(store).items()):
+        if time.time() > deadline or proc.poll() is not None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            raise AssertionError(f"the sweep did not get going: {_states(store)}, {proc.communicate()}")
+        time.sleep(0.02)
+    return proc
+
+
+def _gone_within(pgid: int, seconds: float) -> list[int]:
+    deadline = time.time() + seconds
+    while (alive := _alive_in_group(pgid)) and time.time() < deadline:
+        time.sleep(0.05)
+    if alive:
+        os.killpg(pgid, signal.SIGKILL)  # leave nothing behind, then fail
+    return alive
+
+
+def _sweep_again(store: Store):
+    specs = [RunSpec.from_dict(json.loads((store.run_dir(r) / "spec.json").read_text())) for r in store.run_ids()]
+    return run_sweep(specs, store.root, "inprocess", progress=False, console=Console(file=io.StringIO()))
+
+
+def test_sigterm_to_the_driver_alone_stops_its_workers_and_marks_their_runs(tmp_path):
+    store = Store(tmp_path / "store")
+    proc = _start_reproduce(store)
+    running = {r for r, s in _states(store).items() if s == "running"}
+    t0 = time.time()
+    proc.send_signal(signal.SIGTERM)  # the driver only, as kill PID and timeout do
+    _, err = proc.communicate(timeout=30)
+    assert time.time() - t0 < 5, "the driver took too long to stop"
+    assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err
+    assert _gone_within(proc.pid, 5) == []  # no worker trains on
+    for run_id in running:  # recorded by their workers as interrupted, not left "running"
+        st = store.status(run_id)
+        assert (st["state"], st["note"]) == ("pending", "interrupted")
+        assert "interrupted" in (store.run_dir(run_id) / "log.txt").read_text()
+    assert "running" not in _states(store).values()
+
+    summary = _sweep_again(store)  # what rerunning moma reproduce does, in this process
+    assert summary.ok and set(summary.completed) | set(summary.skipped) == set(store.run_ids())
+    resumed = [r for r in running if store.status(r)["resumed"]]
+    assert resumed and all(store.status(r)["starts"] == 2 and store.status(r)["note"] is None for r in running)
+
+
+def test_sigkill_of_the_driver_stops_its_workers(tmp_path):
+    store = Store(tmp_path / "store")
+    proc = _start_reproduce(store)
+    running = {r for r, s in _states(store).items() if s == "running"}
+    proc.kill()  # the driver only; its workers notice (PR_SET_PDEATHSIG, or their watch thread)
+    proc.wait()
+    assert _gone_within(proc.pid, 5) == []
+    for run_id in running:
+        assert store.status(run_id)["state"] == "pending" and store.status(run_id)["note"] == "interrupted"
+    assert _sweep_again(store).ok
+
+
+def test_a_worker_whose_driver_is_gone_stops_by_its_watch_thread(tmp_path):
+    # The portable fallback alone: a driver pid that is already gone gets the SIGTERM within ~1 s.
+    code = textwrap.dedent(
+        """
+        import signal, subprocess, sys, time
+        from moma.experiments import executors
+        gone = subprocess.Popen([sys.executable, "-c", "pass"]); gone.wait()
+        signal.signal(signal.SIGTERM, lambda *a: sys.exit(7))
+        executors._stop_with_parent(gone.pid)
+        time.sleep(10)
+        """
+    )
+    t0 = time.time()
+    done = subprocess.run([sys.executable, "-c", code], timeout=30)
+    assert done.returncode == 7 and time.time() - t0 < 8

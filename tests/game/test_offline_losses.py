@@ -7,14 +7,12 @@ import pytest
 import torch
 from torch import nn
 
+from moma.game.bc import bc_cross_entropy, bc_gaussian_nll, bc_mse_loss
 from moma.game.offline import (
     absorbing_transitions,
     advil_f_loss,
     advil_gap,
     advil_pi_loss,
-    bc_cross_entropy,
-    bc_gaussian_nll,
-    bc_mse_loss,
     log_mean_exp,
     valuedice_losses,
     valuedice_objective,

@@ -6,7 +6,8 @@ import pytest
 import torch
 from torch import nn
 
-from moma.game.onq import bc_cross_entropy, bc_mse, bc_mse_pairwise, discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
+from moma.game.bc import cross_entropy, mse_pairwise, squared_error
+from moma.game.onq import discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
 
 
 def _linear(weights, bias):
@@ -87,20 +88,20 @@ def test_stacked_mlp_matches_each_network():
 
 def test_bc_terms_by_hand():
     logits = torch.log(torch.tensor([[0.5, 0.25, 0.25]]))
-    assert float(bc_cross_entropy(logits, torch.tensor([1]))) == pytest.approx(math.log(4.0), rel=1e-6)
-    assert float(bc_mse(torch.tensor([[0.5, 0.0], [1.0, 1.0]]), torch.tensor([[0.0, 0.0], [0.0, 1.0]]))) == pytest.approx((0.25 + 1.0) / 2)
+    assert float(cross_entropy(logits, torch.tensor([1]))) == pytest.approx(math.log(4.0), rel=1e-6)
+    assert float(squared_error(torch.tensor([[0.5, 0.0], [1.0, 1.0]]), torch.tensor([[0.0, 0.0], [0.0, 1.0]]))) == pytest.approx((0.25 + 1.0) / 2)
 
 
 def test_pairwise_bc_by_hand():
     # predictions 1 and 3, labels 0 and 4: pairs (1-0)^2, (1-4)^2, (3-0)^2, (3-4)^2 = 1, 9, 9, 1 -> 5.
     pred = torch.tensor([[1.0], [3.0]], requires_grad=True)
     labels = torch.tensor([0.0, 4.0])  # (batch,), as the authors' code passes them
-    loss = bc_mse_pairwise(pred, labels)
+    loss = mse_pairwise(pred, labels)
     assert float(loss) == pytest.approx(5.0)
     # = mean_i (p_i - 2)^2 + var(labels) = 1 + 4; per sample it would be (1 + 1) / 2 = 1.
-    assert float(bc_mse(pred, labels)) == pytest.approx(1.0)
+    assert float(squared_error(pred, labels)) == pytest.approx(1.0)
     loss.backward()
     assert pred.grad.reshape(-1).tolist() == pytest.approx([-1.0, 1.0])  # d/dp_i (p_i - 2)^2 / 2: to the mean label
     # the authors' broadcast, (32, 1) minus (32,), is the same number
     p, t = torch.randn(32, 1), torch.randn(32)
-    assert float(bc_mse_pairwise(p, t)) == pytest.approx(float(((p - t) ** 2).mean()), rel=1e-6)
+    assert float(mse_pairwise(p, t)) == pytest.approx(float(((p - t) ** 2).mean()), rel=1e-6)

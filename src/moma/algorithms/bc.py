@@ -19,7 +19,7 @@ import torch
 
 from moma.algorithms import offline as O
 from moma.config import field
-from moma.game.offline import bc_cross_entropy, bc_gaussian_nll, bc_mse_loss
+from moma.game.bc import bc_cross_entropy, bc_gaussian_nll, bc_mse_loss
 
 NAME = "bc"
 

@@ -41,7 +41,8 @@ from moma.algorithms.interactive import (
 )
 from moma.algorithms.moments import CRASH_MODES, FOREST_UNITS, ForestMoments, MomentMap, StateActionMoments
 from moma.errors import ConfigError
-from moma.game.onq import bc_cross_entropy, bc_mse, bc_mse_pairwise, discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
+from moma.game.bc import cross_entropy, mse_pairwise, squared_error
+from moma.game.onq import discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
 from moma.nets import mlp
 from moma.seeding import torch_generator
 
@@ -183,9 +184,9 @@ class DAeQuILCore:
         """The BC term by ``bc_loss``; ``per_sample`` regresses each state's label whatever it is."""
         raw = self.policy(self.policy.prepare(obs))
         if self.bc == "ce":
-            return bc_cross_entropy(raw, actions)
+            return cross_entropy(raw, actions)
         target = self.policy.scaler.to_unit(actions) if self.policy.scaler is not None else actions
-        loss = bc_mse_pairwise if self.bc == "mse-pairwise" and not per_sample else bc_mse
+        loss = mse_pairwise if self.bc == "mse-pairwise" and not per_sample else squared_error
         return loss(self.policy.unit_action(raw), target)
 
     def policy_loss(self, batches: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]], layers, bc_obs, bc_actions,

@@ -31,7 +31,7 @@ from moma.algorithms.interactive import (
     make_learner_policy,
 )
 from moma.errors import ConfigError
-from moma.game.onq import bc_cross_entropy, bc_mse
+from moma.game.bc import cross_entropy, squared_error
 from moma.seeding import torch_generator
 
 
@@ -75,11 +75,11 @@ class DAggerCore:
     def supervised_loss(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         raw = self.policy(self.policy.prepare(obs))
         if self.loss == "ce":
-            loss = bc_cross_entropy(raw, actions)
+            loss = cross_entropy(raw, actions)
             return loss, {"pi_loss": loss.detach(), "accuracy": (raw.argmax(-1) == actions.long()).float().mean()}
         # MSE in the policy's unit action space ([-1, 1]: the env's bounds rescaled)
         target = self.policy.scaler.to_unit(actions) if self.policy.scaler is not None else actions
-        loss = bc_mse(self.policy.unit_action(raw), target)
+        loss = squared_error(self.policy.unit_action(raw), target)
         return loss, {"pi_loss": loss.detach()}
 
     def update(self, aggregate: Aggregate, round_index: int) -> dict[str, float]:

@@ -21,288 +21,18 @@ import math
 import time
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, runtime_checkable
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 
-from moma.errors import ConfigError, DataError
+from moma.data.rounds import Aggregate, RoundData
+from moma.errors import ConfigError
+from moma.experts.interactive import ExpertLabeler, InteractiveExpert, as_interactive_expert, resolve_expert  # noqa: F401
+from moma.rollout import collect_round
 from moma.training.learner import Learner
 
 
-
-# -- the interactive expert ----------------------------------------------------------------------
-
-@runtime_checkable
-class InteractiveExpert(Protocol):
-    """Anything that labels a batch of states with the expert's actions.
-
-    reads: which observation the expert takes: None for the learner's own, ``"full_obs"`` for
-    ``info["full_obs"]`` (an expert that sees the full state while the learner sees part of it).
-    label(obs, rng): obs (n, *expert_obs_shape) -> actions (n, *action_shape) (discrete: (n,)
-    integers). A stochastic expert draws from ``rng``.
-    """
-
-    reads: str | None
-
-    def label(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray: ...
-
-
-class ExpertLabeler:
-    """An ``InteractiveExpert`` (and an actor for rollouts) around any expert.
-
-    Accepts moma's ``Expert`` (``act``: the paper's zips, moma policies, the forest demonstrator),
-    SB3 models (``predict``) and plain callables ``obs_batch -> actions``. ``deterministic`` is
-    passed on to experts that take it (the paper's experts act greedily, as in their demos).
-    """
-
-    def __init__(self, expert: Any, reads: str | None = None, deterministic: bool = True, name: str | None = None):
-        if not (hasattr(expert, "act") or hasattr(expert, "predict") or callable(expert)):
-            raise ConfigError(f"cannot ask {type(expert).__name__} for labels: expected act(), predict() or a callable")
-        self.expert, self.reads, self.deterministic = expert, reads, deterministic
-        self.name = name or type(expert).__name__
-
-    def label(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        obs = np.asarray(obs)
-        if hasattr(self.expert, "act"):
-            return np.asarray(self.expert.act(obs, deterministic=self.deterministic, rng=rng))
-        if hasattr(self.expert, "predict"):
-            return np.asarray(self.expert.predict(obs, deterministic=self.deterministic)[0])
-        return np.asarray(self.expert(obs))
-
-    def __repr__(self) -> str:
-        return f"ExpertLabeler({self.name}, reads={self.reads!r})"
-
-
-def as_interactive_expert(expert: Any, env_id: str | None = None, reads: str | None | typing.Literal["auto"] = "auto") -> InteractiveExpert:
-    """``expert`` as an ``InteractiveExpert``.
-
-    ``reads="auto"``: the full state (``info["full_obs"]``) when the environment hides part of it
-    from the learner (``env_info(env_id).expert_obs``) and the expert's observation space is not
-    the learner's; otherwise the learner's observation.
-    """
-    if isinstance(expert, InteractiveExpert) and not isinstance(expert, ExpertLabeler) and reads == "auto":
-        return expert
-    if isinstance(expert, ExpertLabeler):
-        return expert if reads == "auto" else ExpertLabeler(expert.expert, reads, expert.deterministic, expert.name)
-    if reads == "auto":
-        from moma.envs.registry import expert_reads
-
-        reads = None if env_id is None else expert_reads(env_id, expert)
-    return ExpertLabeler(expert, reads=reads)
-
-
-def resolve_expert(spec: str, env_id: str) -> InteractiveExpert:
-    """The expert named by a config: ``"auto"`` (the forest's demonstrator on moma/Forest-v0, the
-    paper's expert elsewhere), ``"paper"``, ``"forest"`` or a path (``moma.experts.load_expert``)."""
-    from moma.experts import load_expert
-
-    if spec == "auto":
-        spec = "forest" if env_id == "moma/Forest-v0" else "paper"
-    return as_interactive_expert(load_expert(spec, env_id), env_id)
-
-
-# -- one round's data ----------------------------------------------------------------------------
-
-@dataclass
-class RoundData:
-    """The states of one round with the learner's actions and the expert's labels there.
-
-    obs: (n, *obs_shape) what the learner saw; full_obs: (n, full_dim) the full state when the env
-    exposes one (else None); learner_actions, expert_actions: (n, *act_shape) (discrete: (n,));
-    round: the round's index; returns: the rollout episodes' returns (of the behaviour policy);
-    beta: the probability with which the expert's action was executed at each step (1: the
-    expert's own rollouts, whose labels are the executed actions).
-    """
-
-    obs: np.ndarray
-    full_obs: np.ndarray | None
-    learner_actions: np.ndarray | None
-    expert_actions: np.ndarray
-    round: int
-    returns: np.ndarray
-    beta: float = 0.0
-
-    def __post_init__(self):
-        n = len(self.obs)
-        for name in ("full_obs", "learner_actions", "expert_actions"):
-            value = getattr(self, name)
-            if value is not None and len(value) != n:
-                raise DataError(f"round {self.round}: {name} has {len(value)} rows, obs has {n}")
-        if not np.isfinite(np.asarray(self.obs, dtype=np.float64)).all():
-            raise DataError(f"round {self.round}: non-finite observations")
-
-    def __len__(self) -> int:
-        return len(self.obs)
-
-    def drop_first(self, k: int) -> "RoundData":
-        """The round without its first ``k`` samples (the oldest: what a cap removes first)."""
-        def cut(a):
-            return None if a is None else a[k:]
-
-        return RoundData(self.obs[k:], cut(self.full_obs), cut(self.learner_actions), self.expert_actions[k:],
-                         self.round, self.returns, self.beta)
-
-    def moment_obs(self, which: str) -> np.ndarray:
-        """The states a discriminator reads: ``"full"`` (the full state when there is one) or ``"learner"``."""
-        return self.full_obs if which == "full" and self.full_obs is not None else self.obs
-
-    def state_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_state_dict(cls, d: dict) -> "RoundData":
-        return cls(**d)
-
-
-class Aggregate:
-    """Every round's data, kept round by round, with an optional cap on the total number of samples.
-
-    ``max_samples``: when the total exceeds it, the oldest samples of the oldest rounds after round
-    0 are dropped first. Round 0 (the expert's own demonstrations, DAeQuIL's BC data) and the
-    newest round (the one the algorithm is about to learn from) are kept whole, so the total may
-    exceed the cap by less than their size. A round left empty is removed; each round keeps its
-    index (``RoundData.round``) so DAeQuIL pairs it with its discriminator.
-    """
-
-    def __init__(self, max_samples: int | None = None):
-        if max_samples is not None and max_samples < 1:
-            raise ConfigError(f"max_samples must be at least 1 or None, got {max_samples}")
-        self.max_samples = max_samples
-        self.rounds: list[RoundData] = []
-
-    def add(self, data: RoundData) -> None:
-        if self.rounds and data.round <= self.rounds[-1].round:
-            raise ValueError(f"round {data.round} added after round {self.rounds[-1].round}")
-        self.rounds.append(data)
-        self._enforce_cap()
-
-    def _enforce_cap(self) -> None:
-        if self.max_samples is None:
-            return
-        excess = self.n_samples - self.max_samples
-        i = 1 if self.rounds and self.rounds[0].round == 0 else 0
-        while excess > 0 and i < len(self.rounds) - 1:
-            take = min(excess, len(self.rounds[i]))
-            self.rounds[i] = self.rounds[i].drop_first(take)
-            excess -= take
-            if len(self.rounds[i]) == 0:
-                del self.rounds[i]
-            else:
-                i += 1
-
-    @property
-    def n_samples(self) -> int:
-        return sum(len(r) for r in self.rounds)
-
-    @property
-    def round_ids(self) -> list[int]:
-        return [r.round for r in self.rounds]
-
-    def get(self, round_id: int) -> RoundData:
-        for r in self.rounds:
-            if r.round == round_id:
-                return r
-        raise KeyError(f"round {round_id} is not in the aggregate (rounds {self.round_ids})")
-
-    def concatenated(self) -> dict[str, np.ndarray]:
-        """obs, expert_actions, round (per sample) over every round kept."""
-        return {
-            "obs": np.concatenate([r.obs for r in self.rounds]),
-            "expert_actions": np.concatenate([r.expert_actions for r in self.rounds]),
-            "round": np.concatenate([np.full(len(r), r.round) for r in self.rounds]),
-        }
-
-    def state_dict(self) -> dict:
-        return {"max_samples": self.max_samples, "rounds": [r.state_dict() for r in self.rounds]}
-
-    @classmethod
-    def from_state_dict(cls, d: dict) -> "Aggregate":
-        agg = cls(d["max_samples"])
-        agg.rounds = [RoundData.from_state_dict(r) for r in d["rounds"]]
-        return agg
-
-
-# -- rolling out a round -------------------------------------------------------------------------
-
-def learner_view(env_id: str) -> Callable[[np.ndarray], np.ndarray]:
-    """Maps a batch of full states to what the learner sees (TruncateObservation: the first dims)."""
-    from moma.envs import make_env
-
-    env = make_env(env_id)
-    try:
-        keep = env.get_wrapper_attr("keep")
-    except AttributeError:
-        raise ConfigError(f"{env_id}: a beta mixture with an expert that reads the full state needs a "
-                          "TruncateObservation environment") from None
-    finally:
-        env.close()
-    return lambda full: np.asarray(full)[..., :keep]
-
-
-def collect_round(
-    learner: Any,
-    expert: InteractiveExpert,
-    env_id: str,
-    n_episodes: int,
-    round_index: int,
-    seed: int,
-    beta: float = 0.0,
-    rng: np.random.Generator | None = None,
-    progress: Callable[[int], None] | None = None,
-) -> RoundData:
-    """Play ``n_episodes`` (episode k seeded ``seed + k``) and label every visited state.
-
-    beta: at each step the expert's action is executed with probability beta, the learner's
-    otherwise (1: an expert rollout, where the executed actions are the labels; ``learner`` may
-    then be None). The learner's actions at the visited states are recorded when it exists.
-    """
-    from moma.rollout import as_action_fn, run_episodes
-
-    if not 0.0 <= beta <= 1.0:
-        raise ConfigError(f"beta must lie in [0, 1], got {beta}")
-    if learner is None and beta < 1.0:
-        raise ConfigError("a round with beta < 1 needs a learner")
-    rng = rng if rng is not None else np.random.default_rng(seed)
-    reads = expert.reads
-    if beta >= 1.0:
-        actor, actor_obs = (lambda obs: expert.label(obs, rng)), reads
-    elif beta <= 0.0:
-        actor, actor_obs = as_action_fn(learner), None
-    else:
-        view = learner_view(env_id) if reads is not None else (lambda x: x)
-        learner_act = as_action_fn(learner)
-
-        def actor(obs):
-            a_learner = np.asarray(learner_act(view(obs)))
-            a_expert = np.asarray(expert.label(obs, rng)).reshape(a_learner.shape).astype(a_learner.dtype)
-            pick = rng.random(len(obs)) < beta
-            return np.where(pick.reshape((-1,) + (1,) * (a_learner.ndim - 1)), a_expert, a_learner)
-
-        actor_obs = reads
-    episodes = run_episodes(actor, env_id, n_episodes, seed=seed, actor_obs=actor_obs, progress=progress)
-    obs = np.concatenate([e.trajectory.obs[: len(e.trajectory.acts)] for e in episodes])
-    executed = np.concatenate([e.trajectory.acts for e in episodes])
-    full = None
-    if episodes[0].full_obs is not None:
-        full = np.concatenate([e.full_obs[: len(e.trajectory.acts)] for e in episodes])
-    if reads is not None and full is None:
-        raise ConfigError(f"the expert reads info[{reads!r}] but {env_id} does not provide it")
-    expert_in = full if reads is not None else obs
-    if beta >= 1.0:
-        labels = executed  # the expert's own rollouts: its executed actions are the labels
-    else:
-        labels = np.asarray(expert.label(expert_in, rng)).reshape(executed.shape).astype(executed.dtype)
-    learner_actions = None if learner is None else np.asarray(as_action_fn(learner)(obs)).reshape(executed.shape)
-    return RoundData(
-        obs=obs.astype(np.float32),
-        full_obs=None if full is None else full.astype(np.float32),
-        learner_actions=learner_actions,
-        expert_actions=labels,
-        round=round_index,
-        returns=np.array([e.ret for e in episodes]),
-        beta=float(beta),
-    )
 
 
 # -- configs, presets and the CLI ------------------------------------------------------------------
@@ -328,8 +58,8 @@ def label_first_round(data: "RoundData", how: str, env_id: str) -> "RoundData":
     if env_id != "moma/Forest-v0":
         raise ConfigError(f"demo_labels 'headings' is the forest's (moma/Forest-v0), not {env_id}'s: use 'actions'")
     headings = np.asarray(data.obs, dtype=np.float32)[:, 2:3]
-    data.expert_actions = headings.reshape(np.shape(data.expert_actions)).astype(np.asarray(data.expert_actions).dtype)
-    return data
+    labels = headings.reshape(np.shape(data.expert_actions)).astype(np.asarray(data.expert_actions).dtype)
+    return dataclasses.replace(data, expert_actions=labels)
 
 
 @dataclass(frozen=True)
@@ -439,7 +169,8 @@ class InteractiveLearner(Learner):
                     data = label_first_round(data, cfg.demo_labels, self.env_id)
                 if self.core is None:
                     self.core = self.make_core(data)
-                    data.learner_actions = np.asarray(self.core.policy.act(data.obs)).reshape(data.expert_actions.shape)
+                    data = dataclasses.replace(
+                        data, learner_actions=np.asarray(self.core.policy.act(data.obs)).reshape(data.expert_actions.shape))
                 self.aggregate.add(data)
                 t1 = time.time()
                 metrics = self.core.update(self.aggregate, r)

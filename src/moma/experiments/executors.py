@@ -253,30 +253,78 @@ class RayExecutor:
         started_here = False
         if not ray.is_initialized():
             kwargs = {"include_dashboard": False, "log_to_driver": False, **self.init_kwargs}
+            # ray.init sets a SIGTERM handler of its own (sys.exit); keep the command's, which
+            # stops a sweep as Ctrl-C does (moma.cli).
+            previous = signal.getsignal(signal.SIGTERM)
             if self.address:
                 ray.init(address=self.address, **kwargs)
             else:
                 ray.init(num_cpus=self.workers, **kwargs)
+            if previous is not None and threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, previous)
             started_here = True
         refs: dict = {}
         try:
-            task = ray.remote(execute_job).options(num_cpus=self.cpus_per_run, max_retries=self.retries)
-            refs = {task.remote(job): job for job in jobs}
-            while refs:
-                done, _ = ray.wait(list(refs), num_returns=1)
-                for ref in done:
-                    job = refs.pop(ref)
-                    try:
-                        on_outcome(ray.get(ref))
-                    except Exception as err:  # the task died more often than it may be retried
-                        on_outcome(record_lost(store, job, f"ray task failed: {type(err).__name__}: {err}"))
-        except BaseException:
-            for ref in refs:
-                ray.cancel(ref, force=True)
+            with _ray_keeps_sigterm():
+                self._wait_all(ray, jobs, refs, store, on_outcome)
+        except BaseException:  # Ctrl-C, SIGTERM
+            _stop_ray_tasks(ray, list(refs))
             raise
         finally:
             if started_here:
                 ray.shutdown()
+            _mark_interrupted(store, refs.values())  # (none left unless interrupted)
+
+    def _wait_all(self, ray, jobs, refs, store, on_outcome) -> None:
+        task = ray.remote(execute_job).options(num_cpus=self.cpus_per_run, max_retries=self.retries)
+        refs.update({task.remote(job): job for job in jobs})
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1)
+            for ref in done:
+                job = refs.pop(ref)
+                try:
+                    on_outcome(ray.get(ref))
+                except Exception as err:  # the task died more often than it may be retried
+                    on_outcome(record_lost(store, job, f"ray task failed: {type(err).__name__}: {err}"))
+
+
+@contextlib.contextmanager
+def _ray_keeps_sigterm():
+    """Ray runs signal handlers inside its blocking calls and turns whatever they raise into a
+    plain KeyboardInterrupt; raise the SIGTERM handler's own exception instead (moma.cli's
+    ``Terminated``: exit 143, not 130)."""
+    handler = signal.getsignal(signal.SIGTERM)
+    if not callable(handler) or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+
+    def on_sigterm(signum, frame):
+        caught.append(signum)
+        handler(signum, frame)
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        yield
+    except KeyboardInterrupt as err:
+        if caught and type(err) is KeyboardInterrupt:
+            handler(caught[0], None)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, handler)
+
+
+def _stop_ray_tasks(ray, refs: list, grace: float = STOP_GRACE_S) -> None:
+    """Cancel the tasks: a running one gets a KeyboardInterrupt (its run marks itself
+    interrupted); those still running after ``grace`` seconds are killed."""
+    for ref in refs:
+        with contextlib.suppress(Exception):
+            ray.cancel(ref, force=False)
+    with contextlib.suppress(Exception):
+        ray.wait(refs, num_returns=len(refs), timeout=grace)
+    for ref in refs:
+        with contextlib.suppress(Exception):
+            ray.cancel(ref, force=True)
 
 
 def import_ray():

@@ -20,14 +20,7 @@ import torch.nn.functional as F
 Metrics = dict[str, torch.Tensor]
 
 
-# -- behavioural cloning (Tables 6 and 7) ------------------------------------------------------
-
-
-def bc_mse_loss(pred: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, Metrics]:
-    """Mean squared error between predicted and expert actions (both in [-1, 1] units),
-    averaged over the batch and the action dimensions. pred, target: (..., B, act_dim)."""
-    loss = ((pred - target) ** 2).mean(dim=(-2, -1))
-    return loss, {"mse": loss.detach()}
+# -- behavioural cloning's manual backward (the losses are moma.game.bc's) ----------------------
 
 
 def relu_mlp_mse_grads(
@@ -60,24 +53,6 @@ def relu_mlp_mse_grads(
                 dz = (dz @ weights[i]).mul_(h > 0)
         grads.reverse()
     return loss, grads
-
-
-def bc_gaussian_nll(mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, Metrics]:
-    """Negative log-likelihood of the expert actions under N(mean, exp(log_std)^2), summed over
-    action dimensions and averaged over the batch (imitation's BC on SB3's Gaussian policy).
-    mean, target: (..., B, act_dim); log_std: (..., act_dim), state-independent."""
-    log_std = log_std.unsqueeze(-2)
-    z = (target - mean) * torch.exp(-log_std)
-    nll = (0.5 * z**2 + log_std + 0.5 * math.log(2 * math.pi)).sum(-1).mean(-1)
-    return nll, {"nll": nll.detach(), "mse": ((mean - target) ** 2).mean(dim=(-2, -1)).detach()}
-
-
-def bc_cross_entropy(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, Metrics]:
-    """Cross-entropy of discrete expert actions. logits: (..., B, n); target: (..., B) int64."""
-    logp = torch.log_softmax(logits, dim=-1)
-    nll = -logp.gather(-1, target.unsqueeze(-1)).squeeze(-1).mean(-1)
-    accuracy = (logits.argmax(-1) == target).float().mean(-1)
-    return nll, {"cross_entropy": nll.detach(), "accuracy": accuracy.detach()}
 
 
 # -- AdVIL (supplementary B.1, equation 4; Table 11) -------------------------------------------

@@ -88,30 +88,6 @@ def ftrl_policy_loss(
     }
 
 
-def bc_cross_entropy(logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """Discrete BC: mean cross-entropy of (batch, n_actions) logits against (batch,) integer actions."""
-    return F.cross_entropy(logits, actions.long().reshape(-1))
-
-
-def bc_mse(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Continuous BC: mean over the batch of the squared error summed over action dimensions."""
-    return ((predicted - target.reshape(predicted.shape)) ** 2).sum(-1).mean()
-
-
-def bc_mse_pairwise(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Continuous BC over every (prediction, label) pair of the batch: mean_ij ||p_i - t_j||^2.
-
-    It equals mean_i ||p_i - t_bar||^2 + mean_j ||t_j - t_bar||^2 (t_bar the batch's mean label):
-    every prediction is pulled to the batch's mean label, whatever its state, and not to its own
-    label. This is what the authors' forest code computes, a (32, 1) prediction minus a (32,) label
-    broadcasting to all 32 x 32 pairs. As a regulariser for DAeQuIL it keeps the policy near the
-    expert's average action without regressing each state's label, so it does not bring back the
-    conditional-mean action (flying into the tree) that DAeQuIL's moments are there to avoid.
-    """
-    target = target.reshape(predicted.shape)
-    return ((predicted[:, None, :] - target[None, :, :]) ** 2).sum(-1).mean()
-
-
 # -- the rounds' discriminators, stacked -------------------------------------------------------------
 
 def stack_mlps(nets: Sequence[nn.Sequential]) -> list[tuple[torch.Tensor, torch.Tensor]]:

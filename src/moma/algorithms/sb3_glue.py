@@ -1,0 +1,270 @@
+"""Stable-Baselines3 glue of the online learners: the learners they build, their policies as
+``MomaPolicy``, their state for exact checkpoints, and the callbacks of ``OnlineLearner.learn``.
+
+SB3's ``train()`` is never copied or overridden (STYLE.md, 4): moma builds SAC, DQN (soft
+Q-learning, with a Boltzmann policy) or PPO with its own replay buffer or env wrapper, and
+captures everything that decides later updates (modules, optimisers, SAC's entropy coefficient,
+the counters, the replay buffer, the random states) for resume.
+"""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+
+from moma.algorithms.replay import ImitationReplayBuffer
+from moma.seeding import restart_seed
+
+# Counters of SB3 algorithms that decide later updates (learning-rate progress, DQN's target
+# updates and exploration); saved and restored by name where the algorithm has them.
+_COUNTERS = ("num_timesteps", "_episode_num", "_n_updates", "_n_calls", "exploration_rate", "_current_progress_remaining", "learning_starts")
+
+
+class LinearSchedule:
+    """SB3 learning-rate schedule: ``initial * progress_remaining`` (1 at the start, 0 at the end).
+
+    With ``period`` (and the run's ``total_timesteps``) it restarts every ``period`` env steps,
+    as when SB3's ``learn(period)`` is called again and again: ``initial * (1 - t / period)``
+    with t the steps since the last multiple of ``period``.
+    """
+
+    def __init__(self, initial: float, period: int | None = None, total_timesteps: int | None = None):
+        if period is not None and (total_timesteps is None or period < 1):
+            raise ValueError("a restarting LinearSchedule needs period >= 1 and total_timesteps")
+        self.initial, self.period, self.total = float(initial), period, total_timesteps
+
+    def __call__(self, progress_remaining: float) -> float:
+        if self.period is None:
+            return self.initial * progress_remaining
+        steps = round((1.0 - progress_remaining) * self.total)  # SB3's progress is steps / total
+        return self.initial * (1.0 - (steps % self.period) / self.period)
+
+
+# -- soft Q-learning for discrete actions ---------------------------------------------------------
+
+
+def boltzmann_dqn_policy(temperature: float = 1.0):
+    """An SB3 ``DQNPolicy`` whose stochastic action is a sample of softmax(Q / temperature)
+    (soft Q-learning's policy); deterministic prediction stays the argmax. DQN's epsilon is set
+    to 0 by the learners, so all exploration comes from the Boltzmann policy."""
+    from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
+
+    class BoltzmannQNetwork(QNetwork):
+        def _predict(self, observation, deterministic: bool = True):
+            q = self(observation)
+            if deterministic:
+                return q.argmax(dim=1).reshape(-1)
+            return torch.distributions.Categorical(logits=q / temperature).sample()
+
+    class BoltzmannDQNPolicy(DQNPolicy):
+        def make_q_net(self) -> QNetwork:
+            net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+            return BoltzmannQNetwork(**net_args).to(self.device)
+
+    return BoltzmannDQNPolicy
+
+
+def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, buffer_kwargs: dict, n_envs: int = 1):
+    """SAC (Box actions) or soft Q-learning DQN (Discrete) on a DummyVecEnv, with
+    ``ImitationReplayBuffer(**buffer_kwargs)`` as the replay buffer and no logger output yet."""
+    from stable_baselines3 import DQN, SAC
+
+    env = make_sb3_vec_env(env_id, n_envs)
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device="cpu", verbose=0)
+
+    def schedule(initial: float):
+        return LinearSchedule(initial, cfg.restart_every, cfg.total_timesteps) if cfg.lr_schedule == "linear" else initial
+
+    if discrete:
+        lr = schedule(cfg.dqn_learning_rate)
+        return DQN(
+            boltzmann_dqn_policy(cfg.temperature), env, learning_rate=lr, buffer_size=cfg.buffer_size,
+            learning_starts=cfg.dqn_learning_starts, batch_size=cfg.dqn_batch_size, gamma=cfg.dqn_gamma,
+            train_freq=cfg.dqn_train_freq, target_update_interval=cfg.dqn_target_update_interval,
+            exploration_initial_eps=0.0, exploration_final_eps=0.0,
+            policy_kwargs=dict(net_arch=list(cfg.discrete_hidden)), **kwargs,
+        )
+    lr = schedule(cfg.learning_rate)
+    return SAC(
+        "MlpPolicy", env, learning_rate=lr, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq,
+        gradient_steps=cfg.gradient_steps, ent_coef=cfg.ent_coef,
+        policy_kwargs=dict(net_arch=list(cfg.hidden)), **kwargs,
+    )
+
+
+def make_sb3_vec_env(env_id: str, n_envs: int = 1):
+    """SB3's DummyVecEnv of moma environments, each in SB3's Monitor (episode statistics)."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from moma.envs import make_env
+
+    make_env(env_id).close()  # a clear ConfigError for an unknown id
+    return DummyVecEnv([lambda: Monitor(make_env(env_id)) for _ in range(n_envs)])
+
+
+# -- saving the policy ---------------------------------------------------------------------------
+
+
+def to_moma_policy(model, meta: dict | None = None):
+    """The learner's policy as a ``MomaPolicy`` (one file, one call to load): SAC's actor
+    (tanh of the mean), DQN's Q-network (argmax) or PPO's actor (Gaussian or categorical)."""
+    from stable_baselines3 import DQN, PPO, SAC
+
+    from moma.nets import linear_layers
+    from moma.policies import MomaPolicy
+
+    obs_space, act_space = model.observation_space, model.action_space
+    if isinstance(model, SAC):
+        actor = model.actor
+        layers = linear_layers(actor.latent_pi) + [actor.mu]
+        pol = MomaPolicy(obs_space, act_space, hidden=tuple(layer.out_features for layer in layers[:-1]), activation="relu", head="deterministic", squash="tanh", meta=meta)
+    elif isinstance(model, DQN):
+        layers = linear_layers(model.q_net.q_net)
+        pol = MomaPolicy(obs_space, act_space, hidden=tuple(layer.out_features for layer in layers[:-1]), activation="relu", head="categorical", meta=meta)
+    elif isinstance(model, PPO):
+        policy = model.policy
+        layers = linear_layers(policy.mlp_extractor.policy_net) + [policy.action_net]
+        act_fn = "tanh" if isinstance(policy.activation_fn(), torch.nn.Tanh) else "relu"
+        discrete = isinstance(act_space, gym.spaces.Discrete)
+        pol = MomaPolicy(obs_space, act_space, hidden=tuple(layer.out_features for layer in layers[:-1]), activation=act_fn,
+                         head="categorical" if discrete else "gaussian", squash="none", meta=meta)
+        if not discrete:
+            with torch.no_grad():
+                pol.log_std.copy_(policy.log_std.detach())
+    else:
+        raise TypeError(f"no MomaPolicy conversion for {type(model).__name__}")
+    with torch.no_grad():
+        for target, source in zip(linear_layers(pol.net), layers):
+            target.weight.copy_(source.weight)
+            target.bias.copy_(source.bias)
+    pol.eval()
+    return pol
+
+
+# -- checkpoints ---------------------------------------------------------------------------------
+
+
+def rng_state(model) -> dict[str, Any]:
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+        "action_space": model.action_space.np_random.bit_generator.state if model.action_space.np_random is not None else None,
+    }
+
+
+def set_rng_state(model, state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if state["action_space"] is not None:
+        model.action_space.np_random.bit_generator.state = state["action_space"]
+
+
+def model_state(model) -> dict[str, Any]:
+    """SB3 learner state: every module and optimiser SB3 itself saves, its tensors (SAC's
+    log_ent_coef), the counters that decide later updates, and the replay buffer when it has one."""
+    from stable_baselines3.common.save_util import recursive_getattr
+
+    names, tensors = model._get_torch_save_params()
+    state = {
+        "modules": {n: recursive_getattr(model, n).state_dict() for n in names},
+        "tensors": {n: recursive_getattr(model, n).detach().clone() for n in (tensors or [])},
+        "counters": {n: getattr(model, n) for n in _COUNTERS if hasattr(model, n)},
+        "ep_info": list(model.ep_info_buffer or []),
+        "rng": rng_state(model),
+    }
+    buffer = getattr(model, "replay_buffer", None)
+    if isinstance(buffer, ImitationReplayBuffer):
+        state["buffer"] = buffer.state_dict()
+    return state
+
+
+def load_model_state(model, state: dict[str, Any]) -> None:
+    from stable_baselines3.common.save_util import recursive_getattr
+
+    for name, sd in state["modules"].items():
+        recursive_getattr(model, name).load_state_dict(sd)
+    for name, value in state["tensors"].items():
+        with torch.no_grad():
+            recursive_getattr(model, name).copy_(value)
+    for name, value in state["counters"].items():
+        setattr(model, name, value)
+    if "buffer" in state:
+        model.replay_buffer.load_state_dict(state["buffer"])
+    set_rng_state(model, state["rng"])
+
+
+# -- the training loop ---------------------------------------------------------------------------
+
+
+class PointCallback(BaseCallback):
+    """The SB3 side of ``OnlineLearner.learn``: a point at the start of every rollout (after SB3's
+    updates), progress at every step, and one metrics row per AdRIL round."""
+
+    def __init__(self, learner: Any, callbacks, advance):
+        super().__init__(verbose=0)
+        self.learner, self.callbacks, self.advance = learner, callbacks, advance
+        self.stop = False
+        self._logged_round = 0
+
+    def _on_training_start(self) -> None:
+        if self.learner._restored_ep_info is not None:
+            self.model.ep_info_buffer.extend(self.learner._restored_ep_info)
+            self.learner._restored_ep_info = None
+        self._logged_round = getattr(getattr(self.model, "replay_buffer", None), "current_round", 0)
+
+    def _on_rollout_start(self) -> None:
+        if self.callbacks.on_point(self.learner, self.model.num_timesteps, {}):
+            self.stop = True
+
+    def _on_step(self) -> bool:
+        self.advance(self.training_env.num_envs)
+        buffer = getattr(self.model, "replay_buffer", None)
+        if isinstance(buffer, ImitationReplayBuffer) and buffer.current_round != self._logged_round:
+            self._logged_round = buffer.current_round  # one metrics row per round (AdRIL's relabels)
+            if self.learner.logger is not None:
+                self.learner.logger.log(self.model.num_timesteps, buffer.stats())
+        return not self.stop
+
+
+class RestartCallback(BaseCallback):
+    """What calling SB3's ``learn()`` anew every ``every`` env steps does (the authors' loop), in
+    one ``learn()``: at the end of the rollout that crosses a multiple of ``every``, reset the
+    training envs (seeded from the run's seed and the restart's index) and set SB3's own
+    ``learning_starts`` ``warmup`` steps ahead, so that SB3 acts at random and makes no update for
+    that many steps (the learning-rate schedule restarts by itself: ``LinearSchedule(period)``).
+    Its only state is ``learning_starts``, checkpointed with SB3's counters."""
+
+    def __init__(self, every: int, warmup: int, seed: int):
+        super().__init__(verbose=0)
+        self.every, self.warmup, self.seed = int(every), int(warmup), int(seed)
+        self.restarts = 0
+
+    def _on_training_start(self) -> None:
+        self.restarts = self.model.num_timesteps // self.every
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        k = self.model.num_timesteps // self.every
+        if k > self.restarts:
+            self.restarts = k
+            reset_training_envs(self.model, restart_seed(self.seed, k))
+            self.model.learning_starts = self.model.num_timesteps + self.warmup
+
+
+def reset_training_envs(model, seed: int) -> None:
+    env = model.get_env()
+    env.seed(seed)
+    model._last_obs = env.reset()
+    model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
