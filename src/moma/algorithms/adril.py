@@ -13,10 +13,7 @@ The authors' loop calls SB3's ``learn(1250)`` once per round, so each of their r
 linear learning rate at 7.3e-4, resets the environment and begins with SB3's 100 random-action
 steps without updates. ``restart_every=1250``, the default, does the same inside one ``learn()`` call
 (``moma.algorithms.online.RestartCallback``); ``restart_every=None`` decays the learning rate once
-over the whole run instead. On the paper's HalfCheetah demonstrations (5, seed 0) the restarting
-loop held the expert's level at every evaluation from 150k to 500k steps (2148-2181); the
-continuous one lost 2 to 9 of 10 evaluation episodes to a flipped gait at every evaluation from
-150k to 400k (README, with the commands).
+over the whole run instead (the two loops' curves are on the documentation's results page).
 
     moma train adril --env HalfCheetahBulletEnv-v0 \\
         --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5

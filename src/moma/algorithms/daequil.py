@@ -105,8 +105,7 @@ class Config(InteractiveConfig):
 #: - every aggregated state weighing the same in the FTRL loss (``round_weighting="states"``), so
 #:   BC fades as learner data comes in;
 #: - round 0 cloning the demonstrations (``first_round="bc"``, 5e3 steps as DAgger's Table 15).
-#: Measured on layout 5, 10 trials each, mean J of rounds 1-9 (README): all three 16.9 +- 3.4
-#: (2.25x DAgger's 7.5 +- 1.4); the pairwise term alone 13.3 +- 2.6; none of them 10.7 +- 3.1.
+#: What each of the three buys is measured on the documentation's results page.
 PRESETS = {"moma/Forest-v0": {"pi_steps": 2_000, "bc_scale": 5e-2, "f_hidden": (32, 32), "bc_loss": "mse-pairwise",
                               "round_weighting": "states", "first_round": "bc", "first_round_steps": 5_000}}
 

@@ -6,12 +6,10 @@ adds the round to the aggregate and retrains the policy by supervised learning o
 (cross-entropy for discrete actions, MSE for continuous ones). J is measured after every round.
 
 On the forest, regressing the demonstrator's two-sided swerves with MSE gives their mean, which is
-straight ahead: the failure the paper shows (Figure 4, centre). DAeQuIL's moments fix it (16.9
-against 7.5 over 10 trials with DAeQuIL's forest preset). How badly
-DAgger fails depends on round 0's labels: with the demonstrator's actions (the default) it
-scores 7.5 on layout 5; with the authors' notebook's labels (``demo_labels="headings"``: each
-state's own heading, so "keep going" in front of every tree) 4.5 over 10 trials, the paper's
-5.5 regime (README; ``benchmarks/forest_protocols.py`` re-implements the notebook: 2.9).
+straight ahead: the failure the paper shows (Figure 4, centre), which DAeQuIL's moments avoid.
+How badly DAgger fails depends on round 0's labels: the demonstrator's actions (the default), or
+the authors' notebook's (``demo_labels="headings"``: each state's own heading, so "keep going" in
+front of every tree). The measured numbers of both are on the documentation's results page.
 
     moma train dagger --env moma/LunarLanderTruncated-v3 --rounds 10 --trajs-per-round 10 --seed 0
 """

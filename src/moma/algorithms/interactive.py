@@ -47,10 +47,9 @@ def label_first_round(data: "RoundData", how: str, env_id: str) -> "RoundData":
     (``U = trajs[:, -1]``: the heading a state was reached with, not the one the demonstrator takes
     from it). Those labels say "keep your heading" at every state, in front of a tree too: the
     swerves are attached to the state after them. It is the protocol behind the paper's Figure 9,
-    kept as an option to reproduce it; moma's default labels a state with what the expert did there.
-    The labels drag DAgger down to the paper's 5.5 regime (4.5 in moma); DAeQuIL's lead does not
-    need them: under correct labels the authors' procedure is at about 2x DAgger
-    (``benchmarks/forest_protocols.py``), and so is moma's forest preset."""
+    kept as an option to reproduce it; moma's default labels a state with what the expert did there
+    (what each gives is on the documentation's results page; ``benchmarks/forest_protocols.py``
+    re-implements the notebook)."""
     if how == "actions":
         return data
     if how != "headings":

@@ -84,12 +84,8 @@ class ForestMoments:
     theta / pi); ``"metres"`` keeps it in metres and radians, as the authors' notebook does. The
     units matter because f's gradient penalty charges its slope per unit of each moment: in
     metres f can tell places a few metres apart at a small slope, so its best response can point
-    at *where* the learner's heading changes differ from the expert's. Measured on layout 5 (mean
-    of rounds 1-9, see the README): under the notebook's demonstration labels
-    (``demo_labels="headings"``) metres give 5.3 over 10 trials against 3.4 and 0.9 (2 trials) in
-    the unit scale; under moma's labels they give 0.3 and 0 (2 trials) against 10.7 (10 trials).
-    (All of these with per-sample BC and round 0's own discriminator, before DAeQuIL's forest preset
-    took the authors' BC term, weights and round 0: 16.9 in the unit scale.)
+    at *where* the learner's heading changes differ from the expert's (what each scale gives is
+    on the documentation's results page).
     """
 
     def __init__(self, forest=None, crash: str = "soft", temperature: float = 0.25, units: str = "unit"):
