@@ -19,6 +19,8 @@ killed mid-line leaves at most one partial last line, which readers skip and whi
 off. ``state()`` gives the row counts to keep with a checkpoint; a logger reopened with
 ``resume=state`` truncates the files to those rows (dropping what was logged after the
 checkpoint, which the resumed run will log again) and tells TensorBoard to purge the later steps.
+The ``time`` column (seconds since the run started) goes on from the checkpoint's time, so a
+resumed run's rows keep increasing and the time spent stopped is not counted.
 """
 
 from __future__ import annotations
@@ -58,12 +60,14 @@ class MetricsLogger:
     ):
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._t0 = time.time()
         jsonl, csv = self.run_dir / METRICS_JSONL, self.run_dir / METRICS_CSV
+        elapsed = 0.0  # the time column goes on from here: a resumed run's clock does not restart
         if resume is not None:
             self._jsonl_rows = truncate_lines(jsonl, int(resume["jsonl_rows"]))
             self._csv_rows = max(truncate_lines(csv, int(resume["csv_rows"]) + 1) - 1, 0)
             self.last_step = int(resume["last_step"])
+            # Checkpoints written before the state kept the time: the last row's.
+            elapsed = float(resume["time"]) if "time" in resume else _last_time(jsonl)
         elif fresh:
             for path in (jsonl, csv):
                 path.unlink(missing_ok=True)
@@ -74,6 +78,8 @@ class MetricsLogger:
             self._jsonl_rows = truncate_lines(jsonl, None)
             self._csv_rows = max(truncate_lines(csv, None) - 1, 0)
             self.last_step = _last_step(jsonl)
+            elapsed = _last_time(jsonl)
+        self._t0 = time.time() - elapsed
         self._jsonl = open(jsonl, "a", encoding="utf-8")
         new_csv = not csv.exists() or csv.stat().st_size == 0
         self._csv = open(csv, "a", encoding="utf-8")
@@ -119,13 +125,15 @@ class MetricsLogger:
                 if "/" in key:
                     self._tb.add_scalar(key, value, global_step=step)
 
-    def state(self) -> dict[str, int]:
-        """Row counts to save with a checkpoint (flushes first, so the rows are on disk)."""
+    def state(self) -> dict[str, float]:
+        """Row counts and the time column's clock, to save with a checkpoint (flushes first, so
+        the rows are on disk)."""
         self.flush()
         return {
             "jsonl_rows": self._jsonl_rows,
             "csv_rows": self._csv_rows,
             "last_step": self.last_step,
+            "time": round(time.time() - self._t0, 3),
         }
 
     def flush(self) -> None:
@@ -217,6 +225,11 @@ def truncate_lines(path: Path, keep: int | None) -> int:
 def _last_step(path: Path) -> int:
     rows = read_jsonl(path)
     return max((int(r["step"]) for r in rows if "step" in r), default=-1)
+
+
+def _last_time(path: Path) -> float:
+    rows = read_jsonl(path)
+    return max((float(r["time"]) for r in rows if isinstance(r.get("time"), (int, float))), default=0.0)
 
 
 def _finite(value: Any) -> bool:
