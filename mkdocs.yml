@@ -97,7 +97,7 @@ nav:
       - moma.data: api/data.md
       - moma.experts: api/experts.md
       - moma.evaluation: api/evaluation.md
-      - moma.policies: api/policies.md
+      - moma.policies and moma.nets: api/policies.md
       - moma.envs: api/envs.md
       - moma.tabular: api/tabular.md
       - moma.game: api/game.md

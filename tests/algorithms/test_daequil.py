@@ -14,7 +14,7 @@ from torch import nn
 from moma.algorithms import daequil
 from moma.algorithms.interactive import Aggregate, RoundData
 from moma.errors import ConfigError
-from moma.game.onq import stack_mlps
+from moma.nets import stack_mlps
 
 FOREST = "moma/Forest-v0"
 

@@ -7,7 +7,8 @@ import torch
 from torch import nn
 
 from moma.game.bc import cross_entropy, mse_pairwise, squared_error
-from moma.game.onq import discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
+from moma.game.onq import discriminator_loss, ftrl_policy_loss
+from moma.nets import stack_mlps, stacked_mlp
 
 
 def _linear(weights, bias):

@@ -42,7 +42,8 @@ from moma.algorithms.interactive import (
 from moma.algorithms.moments import CRASH_MODES, FOREST_UNITS, ForestMoments, MomentMap, StateActionMoments
 from moma.errors import ConfigError
 from moma.game.bc import cross_entropy, mse_pairwise, squared_error
-from moma.game.onq import discriminator_loss, ftrl_policy_loss, stack_mlps, stacked_mlp
+from moma.game.onq import discriminator_loss, ftrl_policy_loss
+from moma.nets import stack_mlps, stacked_mlp
 from moma.nets import mlp
 from moma.seeding import torch_generator
 

@@ -12,21 +12,16 @@ The on-policy Q game's payoff on round i's learner states s ~ d_{pi_i}:
 
 The rounds' discriminators are evaluated batched: their weights are stacked along a leading round
 axis and one ``baddbmm`` per layer evaluates all of them on all of their rounds' samples
-(``stacked_mlp``), where the authors' code called them one sample at a time.
+(``moma.nets.stacked_mlp``), where the authors' code called them one sample at a time.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable
 
 import torch
-import torch.nn.functional as F
-from torch import nn
 
 from moma.game.penalties import gradient_penalty
-
-_ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {"relu": torch.relu, "tanh": torch.tanh, "elu": F.elu}
-
 
 def discriminator_loss(
     f: Callable[[torch.Tensor], torch.Tensor],
@@ -86,28 +81,3 @@ def ftrl_policy_loss(
         "pi_gap_last_round": (f_values_learner[-1].mean() - f_values_expert[-1].mean()).detach(),
         "bc_loss": bc_loss.detach(),
     }
-
-
-# -- the rounds' discriminators, stacked -------------------------------------------------------------
-
-def stack_mlps(nets: Sequence[nn.Sequential]) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """Stack the Linear layers of same-shaped MLPs: per layer (W (K, in, out), b (K, 1, out)), detached."""
-    if not nets:
-        raise ValueError("stack_mlps needs at least one network")
-    per_net = [[m for m in net.modules() if isinstance(m, nn.Linear)] for net in nets]
-    layers = []
-    for k in range(len(per_net[0])):
-        w = torch.stack([layers_[k].weight.detach().T for layers_ in per_net])
-        b = torch.stack([layers_[k].bias.detach()[None] for layers_ in per_net])
-        layers.append((w, b))
-    return layers
-
-
-def stacked_mlp(layers: Sequence[tuple[torch.Tensor, torch.Tensor]], x: torch.Tensor, activation: str = "relu") -> torch.Tensor:
-    """Evaluate K stacked MLPs, net k on x[k]: x (K, batch, in) -> (K, batch, out)."""
-    act = _ACTIVATIONS[activation]
-    for i, (w, b) in enumerate(layers):
-        x = torch.baddbmm(b, x, w)
-        if i < len(layers) - 1:
-            x = act(x)
-    return x
