@@ -87,3 +87,33 @@ def test_help_lists_every_figure_and_option(capsys):
 def test_report_of_a_folder_that_is_not_a_store(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 1
     assert "is not a results store" in capsys.readouterr().err
+
+
+def read_demos_run(spec, ctx):
+    """A trainer that only reads its spec's demonstrations (for the --trusted test)."""
+    from moma.data import load_demos
+
+    return {"n": len(load_demos(spec.data, trusted=spec.trusted))}
+
+
+def test_reproduce_trusted_reads_a_data_file_that_is_not_the_release(tmp_path, capsys, monkeypatch):
+    import numpy as np
+
+    from moma.experiments import RunSpec, registry
+
+    data = tmp_path / "demos.npz"  # the paper's (pickled) format, but not the release's bytes
+    np.savez(data, env=np.array("CartPole-v1"), num_trajs=np.array(1),
+             **{"0": np.array({"states": np.zeros((3, 4)), "actions": np.zeros(3, dtype=np.int64)}, dtype=object)})
+    spec = RunSpec("read-demos", "CartPole-v1", data=str(data), trusted="sha256:" + "0" * 64)
+    monkeypatch.setitem(registry._TRAINERS, "read-demos", f"{__name__}:read_demos_run")
+    monkeypatch.setitem(registry._FIGURES, "pinned", registry.FigureSpec(
+        name="pinned", title="t", x_axis="n_trajectories", y_key="n", estimate_s=lambda spec, scale: 1.0,
+        build_runs=lambda scale: [spec]))
+    cmd = ["reproduce", "pinned", "--executor", "inprocess", "--out", str(tmp_path / "store"), "--no-progress"]
+    assert main(cmd) == 1  # refused, saying why and what to do
+    assert "not the paper's released file" in capsys.readouterr().out
+    assert main(cmd + ["--trusted"]) == 0
+    st = json.loads((tmp_path / "store" / "runs" / spec.run_id / "status.json").read_text())
+    assert st["state"] == "complete" and st["starts"] == 2  # the same run (same id), now read
+    final = json.loads((tmp_path / "store" / "runs" / spec.run_id / "final.json").read_text())
+    assert final["metrics"] == {"n": 1.0}

@@ -36,6 +36,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rep.add_argument("--retries", type=int, default=1, metavar="N",
                      help="times a run whose worker process died is tried again (default: %(default)s)")
     rep.add_argument("--no-progress", action="store_true", help="no progress bar (for logs and CI)")
+    rep.add_argument("--trusted", action="store_true",
+                     help="read the paper's data files found even when their SHA-256 is not the release's "
+                     "(they store pickled objects, which can run code: only for files you trust); "
+                     "without it such a file is refused")
     rep.set_defaults(func=_reproduce)
 
     report = subparsers.add_parser(
@@ -56,6 +60,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         summary, report = reproduce_figure(
             args.figure, args.scale, args.executor, args.out, workers=args.workers,
             ray_address=args.ray_address, retries=args.retries, progress=not args.no_progress,
+            trusted=args.trusted,
         )
     except KeyboardInterrupt:
         print("stopped: finished runs are kept; run the same command again to resume", file=sys.stderr)

@@ -6,6 +6,7 @@ goes on. Executors (``moma.experiments.executors``) send it plain dicts (``make_
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import socket
@@ -22,8 +23,14 @@ from moma.io import atomic_write_json
 from moma.logging import MetricsLogger, truncate_lines
 
 
-def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, capture: bool = True) -> dict[str, Any]:
-    """The picklable description of one run that executors hand to ``execute_job``."""
+def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, capture: bool = True,
+             trusted: bool = False) -> dict[str, Any]:
+    """The picklable description of one run that executors hand to ``execute_job``.
+
+    trusted: a run whose spec pins its data file's SHA-256 (``trusted="sha256:..."``, the paper's
+    figures) reads the file whatever its digest (``moma reproduce --trusted``). The spec, and so
+    the run's id and folder, stay as they are: the same run, allowed to read another file.
+    """
     return {
         "spec": spec.to_dict(),
         "run_id": spec.run_id,
@@ -31,6 +38,7 @@ def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, captur
         "store": str(store.root),
         "num_threads": num_threads,
         "capture": capture,
+        "trusted": bool(trusted),
     }
 
 
@@ -88,8 +96,12 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
             (run_dir / S.EVALS).unlink(missing_ok=True)
         ctx = RunContext(spec, run_dir, logger, log, checkpoint, num_threads=threads)
         fn = resolve_target(job["target"])
+        trainer_spec = spec
+        if job.get("trusted") and isinstance(spec.trusted, str):
+            log.info("reading %s whatever its SHA-256 (the spec pins %s; trusted by the sweep)", spec.data, spec.trusted)
+            trainer_spec = dataclasses.replace(spec, trusted=True)
         with _captured(run_dir, job.get("capture", True)):
-            result = fn(spec, ctx)
+            result = fn(trainer_spec, ctx)
         final = _final_metrics(result, job["target"])
         logger.close()
         logger = None

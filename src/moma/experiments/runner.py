@@ -156,6 +156,7 @@ def run_sweep(
     progress: bool = True,
     console: Any = None,
     print_plan: bool = True,
+    trusted: bool = False,
 ) -> SweepSummary:
     """Run every spec not yet complete in ``store_dir``; return what happened.
 
@@ -164,6 +165,8 @@ def run_sweep(
     retries: how often a run whose worker process died is tried again (Ray: task retries).
         A trainer's exception is not retried: it is recorded and the sweep goes on.
     figure, scale: recorded in the store for the report, and used for the time estimate.
+    trusted: runs whose spec pins its data file's SHA-256 (the paper's figures) read the file even
+        when its digest differs (it is unpickled: only for files you trust). Run ids are unchanged.
     """
 
     specs = list(specs)
@@ -171,7 +174,7 @@ def run_sweep(
     exe = make_executor(executor, workers=workers, ray_address=ray_address, retries=retries)
     plan = plan_sweep(specs, store, exe.workers, figure, scale or "quick")
     # Jobs first: an unknown trainer is an error before anything is written.
-    jobs = [make_job(s, store, exe.threads_per_run, exe.capture) for s in plan.todo]
+    jobs = [make_job(s, store, exe.threads_per_run, exe.capture, trusted=trusted) for s in plan.todo]
     for spec in plan.todo:
         store.add(spec)
     store.add_sweep(figure.name if figure else None, scale, [s.run_id for s in specs])
@@ -267,8 +270,11 @@ def reproduce_figure(
     retries: int = 1,
     progress: bool = True,
     console: Any = None,
+    trusted: bool = False,
 ) -> tuple[SweepSummary, Path]:
     """Run (or resume) a figure's sweep into ``out`` and build its report; what ``moma reproduce`` does.
+
+    trusted: read the paper's data files found even when they are not the release's (``run_sweep``).
 
     Raises ``TrainerNotAvailable`` before writing anything when the figure's trainers are missing.
     """
@@ -280,5 +286,5 @@ def reproduce_figure(
     check_trainers([s.algorithm for s in specs], f"figure {name!r}")
     out = Path(out) if out is not None else Path("moma-runs") / f"{name}-{scale}"
     summary = run_sweep(specs, out, executor, workers=workers, ray_address=ray_address, retries=retries,
-                        figure=figure, scale=scale, progress=progress, console=console)
+                        figure=figure, scale=scale, progress=progress, console=console, trusted=trusted)
     return summary, build_report(out)

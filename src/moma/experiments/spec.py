@@ -29,7 +29,9 @@ class RunSpec:
     n_trajectories: how many expert trajectories to use (None: not a data-size sweep).
     seed: the run's seed; the trainer must get all its randomness from it.
     overrides: config fields to change from the algorithm's paper defaults (JSON values only).
-    trusted: allow pickle-based data formats (SB3 zips, .pkl), which can run code when loaded.
+    trusted: allow pickle-based data formats (SB3 zips, .pkl), which can run code when loaded:
+        True for any file, or ``"sha256:<hex>"`` for the one file with that SHA-256 (how the
+        paper's figures pin the authors' release, ``moma.paths.released_pin``).
     """
 
     algorithm: str
