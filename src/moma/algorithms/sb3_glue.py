@@ -232,7 +232,7 @@ class PointCallback(BaseCallback):
         if isinstance(buffer, ImitationReplayBuffer) and buffer.current_round != self._logged_round:
             self._logged_round = buffer.current_round  # one metrics row per round (AdRIL's relabels)
             if self.learner.logger is not None:
-                self.learner.logger.log(self.model.num_timesteps, buffer.stats())
+                self.learner.logger.log(self.model.num_timesteps, {**buffer.stats(), **sac_diagnostics(self.model, buffer)})
         return not self.stop
 
 
@@ -268,3 +268,30 @@ def reset_training_envs(model, seed: int) -> None:
     env.seed(seed)
     model._last_obs = env.reset()
     model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
+
+
+def sac_diagnostics(model, buffer: ImitationReplayBuffer, n: int = 256) -> dict[str, float]:
+    """What tells a SAC imitation learner that works from one that does not: the critic's values on
+    the first ``n`` expert rows and on the ``n`` newest learner rows, the entropy coefficient, and
+    the deterministic policy's actions at the expert's states (their size, their distance to the
+    expert's). Forward passes only, on fixed rows: no random number is drawn, so logging these
+    changes no later update. Empty for learners other than SAC."""
+    if not (hasattr(model, "critic") and hasattr(model, "actor")) or buffer.n_learner == 0:
+        return {}
+    m = min(n, len(buffer.expert))
+    e_obs = torch.as_tensor(buffer.expert.obs[:m], device=model.device)
+    e_act = torch.as_tensor(buffer.expert.acts[:m], device=model.device)
+    size = buffer.buffer_size if buffer.full else buffer.pos
+    idx = (np.arange(buffer.pos - min(n, size), buffer.pos) % buffer.buffer_size)
+    l_obs = torch.as_tensor(buffer.observations[idx, 0], device=model.device)
+    l_act = torch.as_tensor(buffer.actions[idx, 0], device=model.device)
+    with torch.no_grad():
+        q_e = torch.min(torch.cat(model.critic(e_obs, e_act), dim=1), dim=1).values
+        q_l = torch.min(torch.cat(model.critic(l_obs, l_act), dim=1), dim=1).values
+        pi_e = model.actor(e_obs, deterministic=True)
+    out = {"q_expert": float(q_e.mean()), "q_learner": float(q_l.mean()),
+           "pi_action_abs": float(pi_e.abs().mean()), "pi_expert_mse": float(((pi_e - e_act) ** 2).mean())}
+    log_ent = getattr(model, "log_ent_coef", None)
+    if log_ent is not None:
+        out["ent_coef"] = float(torch.exp(log_ent.detach()).mean())
+    return out
