@@ -21,6 +21,9 @@ def register(sub) -> None:
     t.add_argument("--checkpoint-every", type=int, default=50_000, help="steps between checkpoints (default 50000)")
     t.add_argument("--no-resume", action="store_true", help="start afresh even if checkpoints exist")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--trusted", action="store_true",
+                   help="resume from checkpoints in --out that moma's expert training did not record writing "
+                   "(SB3 unpickles them, which can run code: only for files you trust)")
     t.set_defaults(func=_train)
 
     e = s.add_parser("evaluate", help="J(pi) of an expert or policy over N seeded episodes")
@@ -55,6 +58,7 @@ def _train(args) -> int:
         resume=not args.no_resume,
         checkpoint_every=args.checkpoint_every,
         progress_bar=not args.no_progress,
+        trusted=args.trusted,
     )
     import json
 
