@@ -1,4 +1,5 @@
-"""SIGKILL a whole sweep (driver and pool workers) mid-run; the next sweep loses and repeats nothing."""
+"""SIGKILL a whole sweep (driver and pool workers) mid-run; the next sweep loses and repeats nothing.
+SIGTERM or SIGKILL of the driver alone stops its workers (pool and local Ray) and marks their runs."""
 
 from __future__ import annotations
 
@@ -11,9 +12,11 @@ import sys
 import textwrap
 import time
 
+import pytest
 from rich.console import Console
 
 from moma.experiments import RunSpec, Store, run_sweep
+from moma.experiments.store import pid_alive
 from moma.experiments.toy import count_starts
 from moma.logging import read_metrics
 
@@ -244,3 +247,39 @@ def test_a_worker_whose_driver_is_gone_stops_by_its_watch_thread(tmp_path):
     t0 = time.time()
     done = subprocess.run([sys.executable, "-c", code], timeout=30)
     assert done.returncode == 7 and time.time() - t0 < 8
+
+
+def _tree(pid: int) -> set[int]:
+    """``pid`` and its descendants now, from /proc."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as handle:
+                    children.setdefault(int(handle.read().rsplit(")", 1)[1].split()[1]), []).append(int(entry))
+            except OSError:
+                continue
+    found, todo = set(), [pid]
+    while todo:
+        found.add(todo[-1])
+        todo.extend(children.get(todo.pop(), []))
+    return found
+
+
+def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path):
+    pytest.importorskip("ray")
+    store = Store(tmp_path / "store")
+    proc = _start_reproduce(store, "ray")
+    running = {r for r, s in _states(store).items() if s == "running"}
+    cluster = _tree(proc.pid)  # raylet, GCS, the task workers (in sessions of their own)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err
+    for run_id in running:  # the cancelled tasks recorded their runs as interrupted
+        assert (store.status(run_id)["state"], store.status(run_id)["note"]) == ("pending", "interrupted")
+    deadline = time.time() + 10
+    while (alive := [p for p in cluster if pid_alive(p)]) and time.time() < deadline:
+        time.sleep(0.1)
+    for pid in alive:
+        os.kill(pid, signal.SIGKILL)
+    assert alive == []
