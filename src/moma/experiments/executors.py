@@ -4,6 +4,10 @@ Every executor runs the same ``execute_job`` on the same job dicts and every run
 folder of the store, so the same seeds give the same results whatever the executor. An executor
 has ``name``, ``workers``, ``threads_per_run``, ``capture`` and ``run(jobs, store, on_outcome)``,
 which calls ``on_outcome`` in the driver once per job as each finishes.
+
+Stopping the driver (Ctrl-C, SIGTERM) stops the runs in flight too: each records itself
+interrupted (state pending, note interrupted) and the next sweep resumes it from its checkpoint.
+Pool workers also stop when the driver dies without a word (SIGKILL, a crash).
 """
 
 from __future__ import annotations
@@ -55,6 +59,10 @@ class WorkerStopped(KeyboardInterrupt):
 
 
 _in_job = False  # in a pool worker: whether execute_job is running (a SIGTERM then stops the run)
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_WATCH_EVERY_S = 1.0
+#: Seconds the driver gives stopped workers to record their runs before it SIGKILLs them.
+STOP_GRACE_S = 5.0
 
 
 def _init_worker(threads: int, driver_pid: int) -> None:
@@ -112,12 +120,6 @@ def _stop_with_parent(driver_pid: int) -> None:
     threading.Thread(target=watch, name="moma-watch-driver", daemon=True).start()
 
 
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
-_WATCH_EVERY_S = 1.0
-#: Seconds the driver gives stopped workers to record their runs before it SIGKILLs them.
-STOP_GRACE_S = 5.0
-
-
 def _stop_workers(pool: ProcessPoolExecutor, grace: float = STOP_GRACE_S) -> None:
     """Cancel the queued runs and stop the workers: SIGTERM (each running run marks itself
     interrupted), then SIGKILL for any still alive after ``grace`` seconds."""
@@ -146,6 +148,10 @@ class LocalPoolExecutor:
     retries: a run whose worker dies (killed, out of memory, a segfault) is tried again, alone so
     that it cannot take others down with it, up to ``retries`` times (at least once: a broken pool
     does not say which of the runs in flight killed it), then marked failed.
+
+    Workers ignore SIGINT (a terminal's Ctrl-C reaches the whole group): the driver stops them with
+    SIGTERM, on which a worker's run records itself interrupted and the worker exits; one still
+    alive ``STOP_GRACE_S`` later is killed. A worker whose driver dies stops by itself.
     """
 
     name = "local"
