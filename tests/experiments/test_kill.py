@@ -155,20 +155,23 @@ _REPRODUCE = textwrap.dedent(
 )
 
 
-def _alive_in_group(pgid: int) -> list[int]:
-    """Pids of the live (not zombie) processes of process group ``pgid``, from /proc."""
-    pids = []
+def _processes() -> dict[int, tuple[str, int, int]]:
+    """pid -> (state, parent pid, process group) of every process, from /proc (no psutil here)."""
+    out = {}
     for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as handle:
-                fields = handle.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == pgid and fields[0] != "Z":  # fields: state, ppid, pgrp, ...
-            pids.append(int(entry))
-    return pids
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as handle:
+                    state, ppid, pgrp = handle.read().rsplit(")", 1)[1].split()[:3]
+            except (OSError, ValueError):
+                continue
+            out[int(entry)] = (state, int(ppid), int(pgrp))
+    return out
+
+
+def _alive_in_group(pgid: int) -> list[int]:
+    """Pids of the live (not zombie) processes of process group ``pgid``."""
+    return [pid for pid, (state, _, pgrp) in _processes().items() if pgrp == pgid and state != "Z"]
 
 
 def _start_reproduce(store: Store, executor: str = "local") -> subprocess.Popen:
@@ -250,15 +253,10 @@ def test_a_worker_whose_driver_is_gone_stops_by_its_watch_thread(tmp_path):
 
 
 def _tree(pid: int) -> set[int]:
-    """``pid`` and its descendants now, from /proc."""
+    """``pid`` and its descendants now."""
     children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as handle:
-                    children.setdefault(int(handle.read().rsplit(")", 1)[1].split()[1]), []).append(int(entry))
-            except OSError:
-                continue
+    for child, (_, ppid, _) in _processes().items():
+        children.setdefault(ppid, []).append(child)
     found, todo = set(), [pid]
     while todo:
         found.add(todo[-1])

@@ -16,18 +16,11 @@ from moma.errors import DataError
 from moma.experts.presets import ExpertPreset
 from moma.experts.train import DIGESTS, latest_checkpoint, train_expert
 
-from ..test_security import WritesMarker, _sb3_zip_with_payloads  # noqa: F401  (the crafted SB3 zip)
+from ..test_security import _sb3_zip_with_payloads, marker  # noqa: F401  (a crafted SB3 zip; its marker fixture)
 
 # A tiny off-policy preset: its checkpoints come with a replay buffer.
 SAC_TINY = ExpertPreset("sac-tiny", "SAC", dict(learning_starts=50, batch_size=32, buffer_size=1_000,
                                                 policy_kwargs=dict(net_arch=[16, 16])), total_timesteps=200)
-
-
-@pytest.fixture
-def marker(tmp_path):
-    path = tmp_path / "PWNED"
-    yield path
-    assert not path.exists(), "a crafted checkpoint ran its code"
 
 
 def _copy(src, dst):
