@@ -57,6 +57,9 @@ def test_every_algorithm_by_the_same_lines(name, pendulum_demos, cartpole_expert
     assert np.array_equal(action, again.policy.predict(obs, deterministic=True)[0])
     again.learn(1)  # continues
     assert again.step > learner.step
+    if needs == "expert":  # an expert object is not saved: loading without it is refused
+        with pytest.raises(ConfigError, match="give it again"):
+            cls.load(tmp_path / "learner.zip")
 
 
 @pytest.mark.parametrize("name", ["BC", "AdVIL", "ValueDICE"])
@@ -87,6 +90,16 @@ def test_train_in_a_folder_resumes_to_the_same_numbers(pendulum_demos, tmp_path)
     resumed = moma.train(moma.AdVIL("Pendulum-v1", demos=pendulum_demos, config=cfg, seed=1), run_dir=tmp_path / "b", verbose=False)
     assert [e["returns"] for e in resumed.evals] == [e["returns"] for e in whole.evals]
     assert (tmp_path / "b" / "policy.zip").exists() and not (tmp_path / "b" / "checkpoint.pt").exists()
+
+
+def test_train_in_a_folder_writes_its_config(pendulum_demos, tmp_path):
+    import json
+
+    cfg = moma.BC.Config(**OFFLINE)
+    moma.train(moma.BC("Pendulum-v1", demos=pendulum_demos, config=cfg, seed=0), run_dir=tmp_path, verbose=False)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["config"]["steps"] == 200 and saved["learner"] == "bc" and saved["seed"] == 0
+    assert moma.load_policy(tmp_path / "policy.zip").act(np.zeros(3)).shape == (1,)
 
 
 def test_bad_input_is_refused_in_one_line(pendulum_demos):

@@ -128,7 +128,8 @@ class InteractiveLearner(Learner):
     observation normaliser comes from it). The points are the ends of rounds, with the round's
     metrics; ``moma.training.train`` evaluates and checkpoints after every round.
 
-    expert: anything ``as_interactive_expert`` takes; default: the config's ``expert``.
+    expert: anything ``as_interactive_expert`` takes, or a name or path as the config's ``expert``
+    field (``resolve_expert``); default: the config's ``expert``.
     """
 
     unit = "rounds"
@@ -136,7 +137,10 @@ class InteractiveLearner(Learner):
 
     def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
         super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
-        self.labeler = resolve_expert(self.config.expert, self.env_id) if expert is None else as_interactive_expert(expert, self.env_id)
+        if expert is None or isinstance(expert, str):  # a name or a path: "auto", "paper", "forest", a zip
+            self.labeler = resolve_expert(self.config.expert if expert is None else expert, self.env_id)
+        else:
+            self.labeler = as_interactive_expert(expert, self.env_id)
         self.rng = np.random.default_rng([self.seed, 6])  # the expert's labels and the beta mixture
         self.aggregate = Aggregate(self.config.max_samples)
         self.core: RoundUpdater | None = None

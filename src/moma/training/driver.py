@@ -68,7 +68,7 @@ class TrainResult:
 class _Driver(Callback):
     """The callback behind ``train``: evaluation and checkpoints on the schedule, metrics at every point."""
 
-    def __init__(self, schedule: Schedule, folder: RunFolder | None, log_every_point: bool = True, verbose: bool = True):
+    def __init__(self, schedule: Schedule, folder: RunFolder | None, verbose: bool = True):
         self.s, self.folder, self.verbose = schedule, folder, verbose
         self.next_eval = 0 if schedule.at_start else schedule.eval_every
         self.next_checkpoint = 0 if schedule.at_start else schedule.checkpoint_every
@@ -157,7 +157,12 @@ def train(
         schedule = dataclasses.replace(schedule, checkpoint_every=schedule.eval_every)
     owned = folder is None and run_dir is not None
     if owned:
+        from moma.training.learner import config_to_json
+
         folder = RunFolder.open(run_dir, resume=resume)
+        folder.write_config(config_to_json(learner.config), name=str(run_dir),
+                            about={"learner": learner.name, "env_id": learner.env_id, "seed": learner.seed,
+                                   "schedule": dataclasses.asdict(schedule)})
     driver = _Driver(schedule, folder, verbose=verbose)
     state = folder.load_checkpoint() if folder is not None else None
     if state is not None:

@@ -211,7 +211,9 @@ class Learner(ABC):
             "learner": f"{type(self).__module__}:{type(self).__qualname__}", "name": self.name,
             "env_id": self.env_id, "seed": self.seed, "step": self.step, "unit": self.unit,
             "config": config_to_json(self.config),
+            # an expert object cannot be saved: load() then needs it again
             "expert": None if self.expert is None else (self.expert if isinstance(self.expert, str) else repr(self.expert)),
+            "expert_object": self.expert is not None and not isinstance(self.expert, str),
         }
         buffer = io.BytesIO()
         with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as zf:
@@ -240,8 +242,11 @@ class Learner(ABC):
         from moma.config import config_from_json
 
         config = config_from_json(target.Config, meta["config"], where=f"{path}: config")
-        if "expert" in target.needs and expert is None and meta.get("expert") and not getattr(config, "expert", None):
-            raise ConfigError(f"{path}: this {meta['name']} learner was built with an expert object; give it again: load(path, expert=...)")
+        if expert is None and meta.get("expert_object"):
+            raise ConfigError(f"{path}: this {meta['name']} learner was built with an expert object ({meta['expert']}); "
+                              "give it again: load(path, expert=...)")
+        if expert is None and isinstance(meta.get("expert"), str) and not meta.get("expert_object"):
+            expert = meta["expert"]
         learner = target(meta["env_id"], demos=demos if demos is not None else saved_demos, expert=expert,
                          config=config, seed=int(meta["seed"]))
         learner.load_state_dict(load_state_bytes(state, f"{path}: state.pt"))
