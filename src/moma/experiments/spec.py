@@ -40,7 +40,7 @@ class RunSpec:
     data: str | None = None
     n_trajectories: int | None = None
     overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    trusted: bool = False
+    trusted: bool | str = False
 
     def __post_init__(self) -> None:
         if not self.algorithm or not isinstance(self.algorithm, str):
