@@ -76,6 +76,11 @@ def _sigterm_as_interrupt():
 
 
 def main(argv: list[str] | None = None) -> int:
+    from moma.threads import configure_threads
+
+    # First, before anything loads torch: the wait policy applies only to a torch loaded after it
+    # (moma.threads says why one thread per process is the default).
+    configure_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

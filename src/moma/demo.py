@@ -105,11 +105,10 @@ def run_demo(
     from moma.experts.train import train_expert
     from moma.paths import cache_dir
 
-    import torch
 
-    # Small networks: one thread is as fast, and two threads on a busy machine spin against each
-    # other (seen here: PPO on CartPole 15x slower with 2 threads beside other jobs).
-    torch.set_num_threads(1)
+    from moma.threads import configure_threads
+
+    configure_threads()  # one thread by default (moma.threads: what a second thread costs beside other work)
     start = time.time()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,6 @@ FULL = {"dagger": {"rounds": 10}, "daequil": {"rounds": 10}}
 
 def section(ctx) -> str:
     """``moma demo``: DAgger against DAeQuIL on the forest, one seed, J after every round."""
-    import torch
 
     import moma
     from moma.console import console, progress_bar
@@ -22,7 +21,6 @@ def section(ctx) -> str:
     from moma.evaluation import evaluate
     from moma.experiments.forest_figures import FOREST, forest_figure
 
-    torch.set_num_threads(min(torch.get_num_threads(), 2))
     settings = QUICK if getattr(ctx, "quick", True) else FULL
     seed = int(getattr(ctx, "seed", 0))
     results, times = {}, {}

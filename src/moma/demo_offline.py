@@ -18,14 +18,12 @@ def section(ctx) -> str:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import torch
 
     from moma.algorithms import advil, bc
     from moma.algorithms import offline as O
     from moma.data import load_demos
     from moma.evaluation import evaluate
 
-    torch.set_num_threads(1)
     dataset = load_demos(ctx.demos_path)
     sizes = [k for k in ((1, 2, 5) if ctx.quick else (1, 2, 5, 10)) if k <= len(dataset)]
     seeds = [ctx.seed, ctx.seed + 1]

@@ -56,4 +56,7 @@ class RunContext(RunFolder):
         raise TypeError("config() takes a dataclass instance or a dict of defaults")
 
     def write_config(self, config: Mapping[str, Any], about: Mapping[str, Any] | None = None, name: str | None = None) -> None:
-        super().write_config(config, about={"spec": self.spec.to_dict(), **dict(about or {})}, name=name or self.spec.run_id)
+        from moma.threads import thread_settings
+
+        about = {"spec": self.spec.to_dict(), "threads": thread_settings(), **dict(about or {})}
+        super().write_config(config, about=about, name=name or self.spec.run_id)

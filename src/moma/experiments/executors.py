@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import logging
 import multiprocessing
 import os
 import signal
@@ -27,16 +28,12 @@ from typing import Any, Callable
 from moma.errors import ConfigError, MomaError
 from moma.experiments.jobs import execute_job, record_lost
 from moma.experiments.store import Store, pid_alive
+from moma.threads import available_cores, configure_threads, threads_per_worker  # noqa: F401  (available_cores: re-exported)
+
+log = logging.getLogger(__name__)
 
 Outcome = dict[str, Any]
 EXECUTORS = ("inprocess", "local", "ray")
-
-
-def available_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 class InProcessExecutor:
@@ -68,10 +65,7 @@ STOP_GRACE_S = 5.0
 def _init_worker(threads: int, driver_pid: int) -> None:
     # One pool worker per core: each keeps to its share of threads, or the workers' torch
     # thread pools oversubscribe the machine and all run slower.
-    import torch
-
-    torch.set_num_threads(threads)
-    os.environ["OMP_NUM_THREADS"] = str(threads)
+    configure_threads(threads)
     # Stopping is the driver's job: on Ctrl-C it stops the workers with SIGTERM, so a worker
     # ignores SIGINT (a terminal sends it to the whole group) and stops cleanly on SIGTERM.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -142,7 +136,8 @@ def _stop_workers(pool: ProcessPoolExecutor, grace: float = STOP_GRACE_S) -> Non
 class LocalPoolExecutor:
     """A pool of worker processes on this machine (the default executor).
 
-    workers: default one per core; each worker gets cores // workers torch threads.
+    workers: default one per core, at most one per core; each worker gets
+    ``moma.threads.threads_per_worker(workers)`` torch threads (one by default).
     start_method: "forkserver" (default on Linux: workers fork from a server that has imported
     torch once, so they start fast, and never inherit the driver's threads) or "spawn".
     retries: a run whose worker dies (killed, out of memory, a segfault) is tried again, alone so
@@ -159,8 +154,12 @@ class LocalPoolExecutor:
 
     def __init__(self, workers: int | None = None, threads_per_run: int | None = None,
                  start_method: str | None = None, retries: int = 1):
-        self.workers = max(1, workers or available_cores())
-        self.threads_per_run = threads_per_run or max(1, available_cores() // self.workers)
+        cores = available_cores()
+        if workers is not None and workers > cores:
+            log.warning("%d workers asked for on %d cores: running %d, one thread each, so that the "
+                        "workers never hold more threads than there are cores", workers, cores, cores)
+        self.workers = max(1, min(workers or cores, cores))
+        self.threads_per_run = threads_per_run or threads_per_worker(self.workers, cores)
         methods = multiprocessing.get_all_start_methods()
         self.start_method = start_method or ("forkserver" if "forkserver" in methods else "spawn")
         if self.start_method not in ("forkserver", "spawn"):

@@ -61,9 +61,9 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
     run_id = spec.run_id
     threads = job.get("num_threads")
     if threads:
-        import torch
+        from moma.threads import configure_threads
 
-        torch.set_num_threads(int(threads))
+        configure_threads(int(threads))
     log = _run_log(run_dir, run_id)
     starts = int(status.get("starts", 0)) + 1
     t0 = time.time()

@@ -118,12 +118,11 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace, name: str, fields: tuple[str, ...]) -> int:
-    import torch
-
     from moma.algorithms import get_learner
     from moma.console import console
     from moma.experiments import RunSpec, Store
     from moma.experiments.runner import execute_job, make_job
+    from moma.threads import configure_threads
 
     cls = get_learner(name)
     overrides = {}
@@ -146,8 +145,8 @@ def run(args: argparse.Namespace, name: str, fields: tuple[str, ...]) -> int:
     run_dir = store.run_dir(spec.run_id)
     if args.overwrite and run_dir.exists():
         shutil.rmtree(run_dir)
-    torch.set_num_threads(1)
-    outcome = execute_job(make_job(spec, store, num_threads=1, capture=False))
+    threads = configure_threads()  # one by default; $MOMA_THREADS to change it (moma.threads)
+    outcome = execute_job(make_job(spec, store, num_threads=threads, capture=False))
     if outcome["state"] == "failed":
         raise ConfigError(f"{name} failed: {outcome['error']} (run folder {run_dir}, log {run_dir / 'log.txt'})")
     if outcome["state"] == "busy":

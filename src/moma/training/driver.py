@@ -157,12 +157,13 @@ def train(
         schedule = dataclasses.replace(schedule, checkpoint_every=schedule.eval_every)
     owned = folder is None and run_dir is not None
     if owned:
+        from moma.threads import thread_settings
         from moma.training.learner import config_to_json
 
         folder = RunFolder.open(run_dir, resume=resume)
         folder.write_config(config_to_json(learner.config), name=str(run_dir),
                             about={"learner": learner.name, "env_id": learner.env_id, "seed": learner.seed,
-                                   "schedule": dataclasses.asdict(schedule)})
+                                   "schedule": dataclasses.asdict(schedule), "threads": thread_settings()})
     driver = _Driver(schedule, folder, verbose=verbose)
     state = folder.load_checkpoint() if folder is not None else None
     if state is not None:
