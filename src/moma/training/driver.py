@@ -174,7 +174,8 @@ def train(
             print(f"[{learner.name}] resumed at {learner.unit} {learner.step}", flush=True)
     if folder is not None:
         learner.logger = folder.logger
-    show = sys.stdout.isatty() if progress is None else progress
+    # default: a bar on a terminal, unless the config says no (the offline Configs' ``progress``)
+    show = (sys.stdout.isatty() and getattr(learner.config, "progress", True)) if progress is None else progress
     try:
         remaining = schedule.total - learner.step
         if remaining > 0:
