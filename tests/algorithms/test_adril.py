@@ -106,3 +106,17 @@ def test_resume_with_restarts_gives_the_same_updates(pendulum_demos, tmp_path):
     spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2,
                    overrides={**TINY, "f_update_freq": 100, "restart_every": 100})
     check_resume_is_exact(adril, spec, tmp_path)
+
+
+def test_restarting_schedule_follows_env_steps_when_learn_is_called_in_pieces(pendulum_demos):
+    """The learning rate restarts every restart_every env steps however learn() is split."""
+    import moma
+    from moma.data import load_demos
+
+    cfg = adril.Config(**{**TINY, "total_timesteps": 500_000, "f_update_freq": 100, "restart_every": 100})
+    learner = moma.AdRIL("Pendulum-v1", demos=load_demos(pendulum_demos).first(2), config=cfg, seed=0)
+    for _ in range(3):
+        learner.learn(64)
+        t = learner.step
+        expected = cfg.learning_rate * (1 - (t % 100) / 100)
+        assert learner.model.lr_schedule(learner.model._current_progress_remaining) == pytest.approx(expected)

@@ -156,6 +156,11 @@ class OnlineLearner(Learner):
         if self.logger is not None:
             self.model.set_logger(self.logger.sb3_logger())
         end = self.step + n
+        schedule = getattr(self.model, "learning_rate", None)
+        if isinstance(schedule, LinearSchedule) and schedule.period is not None:
+            # SB3's progress is over this learn() call (its total is num_timesteps + n): the
+            # restarting schedule maps it back to environment steps with that total
+            schedule.total = end
         with progress_bar(f"{self.name} {self.env_id}", end, enabled=progress) as advance:
             advance(self.step)
             point = PointCallback(self, callbacks, advance)
