@@ -56,10 +56,10 @@ _SECONDS = {
     ("gail", "paper"): 4 * 3600, ("gail", "quick"): 240,
     ("sqil", "paper"): 8 * 3600, ("sqil", "quick"): 420,
     ("adril", "paper"): 9 * 3600, ("adril", "quick"): 480,
-    # measured: LunarLander at paper scale, 5 seeds each, one core of a shared 2-core AMD EPYC:
-    # DAgger 111-141 s, DAeQuIL 85-107 s a run (the forest's runs take about as long)
-    ("dagger", "paper"): 125, ("dagger", "quick"): 120,
-    ("daequil", "paper"): 100, ("daequil", "quick"): 240,
+    # measured on LunarLander, one core of a shared 2-core AMD EPYC: at paper scale (5 seeds each)
+    # DAgger 111-141 s and DAeQuIL 85-107 s a run, quick (2 seeds) 27-28 s and 21-23 s
+    ("dagger", "paper"): 125, ("dagger", "quick"): 28,
+    ("daequil", "paper"): 100, ("daequil", "quick"): 22,
     ("bounds", "paper"): 20, ("bounds", "quick"): 5,
 }
 
