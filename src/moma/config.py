@@ -108,6 +108,13 @@ def config_from_json(cls: type, values: Mapping[str, Any], where: str = "config"
     return replace_checked(cls(), dict(values), where=where)
 
 
+def require(config: Any, name: str, ok: bool, field_name: str, expected: str) -> None:
+    """A range check of a Config's ``__post_init__``: a ConfigError naming the learner, the field,
+    what was expected and what it got, unless ``ok``."""
+    if not ok:
+        raise ConfigError(f"{name}: {field_name} must be {expected}, got {getattr(config, field_name)!r}")
+
+
 def differences(config: Any, base: Any | None = None) -> dict[str, Any]:
     """The fields where ``config`` differs from ``base`` (default: its class's defaults)."""
     base = type(config)() if base is None else base

@@ -25,7 +25,7 @@ through the forest where DAgger's mean action flies into the first tree.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import torch
@@ -40,6 +40,7 @@ from moma.algorithms.interactive import (
     make_learner_policy,
 )
 from moma.algorithms.moments import CRASH_MODES, FOREST_UNITS, ForestMoments, MomentMap, StateActionMoments
+from moma.config import field, require
 from moma.errors import ConfigError
 from moma.game.bc import cross_entropy, mse_pairwise, squared_error
 from moma.game.onq import discriminator_loss, ftrl_policy_loss
@@ -59,21 +60,21 @@ class Config(InteractiveConfig):
 
     NAME: ClassVar[str] = "daequil"
 
-    pi_steps: int = field(default=3_000, metadata={"help": "policy gradient steps per round (Table 12: 3e3; Table 14: 2e3 on the forest)"})
-    f_steps: int = field(default=1_000, metadata={"help": "discriminator gradient steps per round (Tables 12 and 14: 1e3)"})
-    f_lr: float = field(default=3e-4, metadata={"help": "discriminator Adam learning rate (Appendix D: 3e-4)"})
-    f_hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "discriminator hidden sizes (Appendix D: 64; 32 on the forest)"})
-    gp_weight: float = field(default=5.0, metadata={"help": "f gradient penalty weight (Tables 12 and 14: 5)"})
-    gp_target: float = field(default=0.0, metadata={"help": "f gradient penalty target (Tables 12 and 14: 0)"})
-    bc_scale: float = field(default=1.0, metadata={"help": "scale of the BC term on round 0's expert data (Table 12: 1; Table 14: 5e-2)"})
-    bc_loss: str = field(default="auto", metadata={"help": "BC loss: auto (ce for discrete, mse for continuous), ce, mse, or mse-pairwise (continuous: the mean over every (prediction, label) pair of the batch, which pulls each prediction to the batch's mean label; what the authors' forest code computes)"})
-    moments: str = field(default="auto", metadata={"help": "moments m(s, a): auto (forest on the forest, else state-action), state-action or forest"})
-    forest_crash: str = field(default="soft", metadata={"help": "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)"})
-    forest_units: str = field(default="unit", metadata={"help": "units of the forest moments' state part: unit (x / 100, y / 100, theta / pi) or metres (metres and radians, as the authors' notebook)"})
-    discriminator_obs: str = field(default="full", metadata={"help": "states f reads: full (info['full_obs'] where the env has it) or learner"})
-    round_weighting: str = field(default="rounds", metadata={"help": "FTRL weights: rounds (every round's loss weighs 1, bc_scale on BC) or states (every aggregated state weighs the same: round i by |D_i| / N, BC by bc_scale |D_0| / N, as the authors' forest code)"})
-    first_round: str = field(default="ftrl", metadata={"help": "round 0 (the expert's rollouts): ftrl (a discriminator and the FTRL step, like every round) or bc (behavioural cloning only, no discriminator, as the authors' code)"})
-    first_round_steps: int | None = field(default=None, metadata={"help": "BC steps of round 0 when first_round is bc (none: pi_steps)"})
+    pi_steps: int = field(3_000, "policy gradient steps per round (Table 12: 3e3; Table 14: 2e3 on the forest)")
+    f_steps: int = field(1_000, "discriminator gradient steps per round (Tables 12 and 14: 1e3)")
+    f_lr: float = field(3e-4, "discriminator Adam learning rate (Appendix D: 3e-4)")
+    f_hidden: tuple[int, ...] = field((64, 64), "discriminator hidden sizes (Appendix D: 64; 32 on the forest)")
+    gp_weight: float = field(5.0, "f gradient penalty weight (Tables 12 and 14: 5)")
+    gp_target: float = field(0.0, "f gradient penalty target (Tables 12 and 14: 0)")
+    bc_scale: float = field(1.0, "scale of the BC term on round 0's expert data (Table 12: 1; Table 14: 5e-2)")
+    bc_loss: str = field("auto", "BC loss: auto (ce for discrete, mse for continuous), ce, mse, or mse-pairwise (continuous: the mean over every (prediction, label) pair of the batch, which pulls each prediction to the batch's mean label; what the authors' forest code computes)")
+    moments: str = field("auto", "moments m(s, a): auto (forest on the forest, else state-action), state-action or forest")
+    forest_crash: str = field("soft", "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)")
+    forest_units: str = field("unit", "units of the forest moments' state part: unit (x / 100, y / 100, theta / pi) or metres (metres and radians, as the authors' notebook)")
+    discriminator_obs: str = field("full", "states f reads: full (info['full_obs'] where the env has it) or learner")
+    round_weighting: str = field("rounds", "FTRL weights: rounds (every round's loss weighs 1, bc_scale on BC) or states (every aggregated state weighs the same: round i by |D_i| / N, BC by bc_scale |D_0| / N, as the authors' forest code)")
+    first_round: str = field("ftrl", "round 0 (the expert's rollouts): ftrl (a discriminator and the FTRL step, like every round) or bc (behavioural cloning only, no discriminator, as the authors' code)")
+    first_round_steps: int | None = field(None, "BC steps of round 0 when first_round is bc (none: pi_steps)")
 
     def __post_init__(self):
         super().__post_init__()
@@ -94,8 +95,7 @@ class Config(InteractiveConfig):
             (self.first_round_steps is None or self.first_round_steps >= 0, "first_round_steps", "at least 0 or None"),
         ]
         for ok, name, expected in checks:
-            if not ok:
-                raise ConfigError(f"daequil: {name} must be {expected}, got {getattr(self, name)!r}")
+            require(self, "daequil", ok, name, expected)
 
 
 #: Environment presets: the forest's values (Table 14, and Appendix D's discriminator of 32), run

@@ -16,7 +16,7 @@ front of every tree). The measured numbers of both are on the documentation's re
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import torch
@@ -28,6 +28,7 @@ from moma.algorithms.interactive import (
     RoundData,
     make_learner_policy,
 )
+from moma.config import field
 from moma.errors import ConfigError
 from moma.game.bc import cross_entropy, squared_error
 from moma.seeding import torch_generator
@@ -40,8 +41,8 @@ class Config(InteractiveConfig):
 
     NAME: ClassVar[str] = "dagger"
 
-    steps: int = field(default=10_000, metadata={"help": "gradient steps per round (Table 13: 1e4; Table 15: 5e3 on the forest)"})
-    loss: str = field(default="auto", metadata={"help": "supervised loss: auto (ce for discrete, mse for continuous), ce or mse"})
+    steps: int = field(10_000, "gradient steps per round (Table 13: 1e4; Table 15: 5e3 on the forest)")
+    loss: str = field("auto", "supervised loss: auto (ce for discrete, mse for continuous), ce or mse")
 
     def __post_init__(self):
         super().__post_init__()

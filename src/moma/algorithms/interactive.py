@@ -17,16 +17,16 @@ the paper's expert 8 (``info["full_obs"]``); rounds keep both (``RoundData.full_
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 import torch
 
 from moma.data.rounds import Aggregate, RoundData
+from moma.config import field
 from moma.errors import ConfigError
 from moma.experts.interactive import ExpertLabeler, InteractiveExpert, as_interactive_expert, resolve_expert  # noqa: F401
 from moma.rollout import collect_round
@@ -68,26 +68,27 @@ class InteractiveConfig:
 
     NAME: typing.ClassVar[str] = "interactive"
 
-    expert: str = field(default="auto", metadata={"help": "expert: auto (paper expert; forest demonstrator on the forest), paper, forest or a zip"})
-    rounds: int = field(default=10, metadata={"help": "rounds, round 0 rolling out the expert (Section 6: 10)"})
-    trajs_per_round: int = field(default=10, metadata={"help": "trajectories rolled out per round (Appendix D: 10)"})
-    beta: float = field(default=0.0, metadata={"help": "expert mixture: round i executes the expert's action w.p. beta**i (0: pure learner)"})
-    batch_size: int = field(default=32, metadata={"help": "minibatch size (Tables 12 to 15: 32)"})
-    lr: float = field(default=3e-4, metadata={"help": "policy Adam learning rate (Appendix D: 3e-4)"})
-    hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "policy hidden sizes (Appendix D: two layers of 64)"})
-    activation: str = field(default="relu", metadata={"help": "hidden activation of every network: relu, tanh or elu"})
-    squash: str = field(default="tanh", metadata={"help": "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)"})
-    max_samples: int | None = field(default=None, metadata={"help": "cap on the aggregated samples (oldest dropped first; none: no cap)"})
-    warm_start: bool = field(default=True, metadata={"help": "keep training the same policy across rounds (false: re-initialise every round)"})
-    normalize_obs: bool = field(default=True, metadata={"help": "normalise the policy's observations with round 0's mean and std"})
-    eval_episodes: int = field(default=10, metadata={"help": "evaluation episodes after every round"})
-    demo_labels: str = field(default="actions", metadata={"help": "labels of round 0's expert states: actions (what the expert did there) or headings (forest only: each state's own heading, the action that led into it, as the authors' notebook labels its demonstrations)"})
+    expert: str = field("auto", "expert: auto (paper expert; forest demonstrator on the forest), paper, forest or a zip")
+    rounds: int = field(10, "rounds, round 0 rolling out the expert (Section 6: 10)")
+    trajs_per_round: int = field(10, "trajectories rolled out per round (Appendix D: 10)")
+    beta: float = field(0.0, "expert mixture: round i executes the expert's action w.p. beta**i (0: pure learner)")
+    batch_size: int = field(32, "minibatch size (Tables 12 to 15: 32)")
+    lr: float = field(3e-4, "policy Adam learning rate (Appendix D: 3e-4)")
+    hidden: tuple[int, ...] = field((64, 64), "policy hidden sizes (Appendix D: two layers of 64)")
+    activation: str = field("relu", "hidden activation of every network: relu, tanh or elu")
+    squash: str = field("tanh", "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)")
+    max_samples: int | None = field(None, "cap on the aggregated samples (oldest dropped first; none: no cap)")
+    warm_start: bool = field(True, "keep training the same policy across rounds (false: re-initialise every round)")
+    normalize_obs: bool = field(True, "normalise the policy's observations with round 0's mean and std")
+    eval_episodes: int = field(10, "evaluation episodes after every round")
+    demo_labels: str = field("actions", "labels of round 0's expert states: actions (what the expert did there) or headings (forest only: each state's own heading, the action that led into it, as the authors' notebook labels its demonstrations)")
 
     def __post_init__(self):
         """Errors that name the learner, the field and the expected value."""
+        from moma.config import require
+
         def need(ok: bool, field_name: str, expected: str) -> None:
-            if not ok:
-                raise ConfigError(f"{self.NAME}: {field_name} must be {expected}, got {getattr(self, field_name)!r}")
+            require(self, self.NAME, ok, field_name, expected)
 
         need(self.rounds >= 1, "rounds", "at least 1")
         need(self.trajs_per_round >= 1, "trajs_per_round", "at least 1")
@@ -258,11 +259,6 @@ def expert_representation(policy, actions: np.ndarray | torch.Tensor) -> torch.T
     if policy.head == "categorical":
         return torch.nn.functional.one_hot(actions.long().reshape(-1), policy.act_dim).float()
     return actions.float().reshape(len(actions), -1)
-
-
-def mean_se(values) -> tuple[float, float]:
-    v = np.asarray(values, dtype=np.float64)
-    return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0)
 
 
 __all__ = [

@@ -43,9 +43,10 @@ log = logging.getLogger(__name__)
 
 def check_offline_config(cfg: Any, name: str) -> None:
     """The ranges every offline Config shares, in one place (each Config's ``__post_init__`` calls it)."""
+    from moma.config import require
+
     def need(ok: bool, field_name: str, expected: str) -> None:
-        if not ok:
-            raise ConfigError(f"{name}: {field_name} must be {expected}, got {getattr(cfg, field_name)!r}")
+        require(cfg, name, ok, field_name, expected)
 
     need(cfg.steps >= 1, "steps", "at least 1")
     need(cfg.batch_size >= 1, "batch_size", "at least 1")

@@ -137,8 +137,10 @@ def run(args: argparse.Namespace, name: str, fields: tuple[str, ...]) -> int:
         raise ConfigError(f"--n-trajs must be at least 1, got {n_trajs}")
     cls.config_for(args.env, **overrides)  # a bad value or range fails here, before any work
     demos = getattr(args, "demos", None)
-    if demos is not None and not Path(demos).is_file():
-        raise ConfigError(f"--demos {demos}: {'not a regular file' if Path(demos).exists() else 'no such file'}")
+    if demos is not None:  # before any run starts: moma.files says what is wrong with it
+        from moma.files import open_regular
+
+        open_regular(demos, "demonstrations file", "moma's .npz, or the paper's with --trusted").close()
     spec = RunSpec(name, args.env, seed=args.seed, data=None if demos is None else str(demos), n_trajectories=n_trajs,
                    overrides=overrides, trusted=bool(getattr(args, "trusted", False)))
     store = Store(args.out)

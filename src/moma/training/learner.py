@@ -258,10 +258,11 @@ class Learner(ABC):
 
 def read_learner_file(path: Path) -> tuple[dict, bytes, Any]:
     """(learner.json, state.pt's bytes, the Dataset or None) of a saved learner, checked."""
-    if not path.is_file():
-        raise DataError(f"{path}: {'not a regular file' if path.exists() else 'no such file'} (expected a learner saved by Learner.save)")
+    from moma.files import read_all
+
+    data = read_all(path, "saved learner", "a learner saved by Learner.save")
     try:
-        with zipfile.ZipFile(path) as zf:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
             names = set(zf.namelist())
             missing = {"learner.json", "state.pt"} - names
             if missing:

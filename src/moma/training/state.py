@@ -82,11 +82,6 @@ def load_state_bytes(data: bytes, name: str) -> Any:
 
 def load_state(path: str | os.PathLike) -> Any:
     """Read a file written by ``save_state`` (``weights_only``: no code runs, whatever the file holds)."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such file") from None
-    except OSError as err:
-        raise DataError(f"{path}: cannot read it ({err.strerror or err})") from None
-    return load_state_bytes(data, str(path))
+    from moma.files import read_all
+
+    return load_state_bytes(read_all(path, "state file", "a file written by moma.training.state.save_state"), str(path))
