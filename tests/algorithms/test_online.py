@@ -110,6 +110,25 @@ def test_timeouts_are_not_terminal():
     np.testing.assert_array_equal(s.dones.numpy().reshape(-1), [0, 0, 0, 0])
 
 
+def test_authors_weighting_in_the_buffer_counts_trajectories_and_completed_episodes():
+    rows = make_expert(3)
+    buf = box_buffer(labels="adril", round_length=4, sampling="standard", weighting="authors",
+                     expert=ExpertRows(rows.obs, rows.acts, rows.next_obs, rows.dones, n_trajectories=2))
+    # round 0: steps 0-3 (an episode ends at step 2); round 1: steps 4-7 (one ends at 6); round 2: 8-9
+    for t in range(10):
+        obs = np.array([[float(t), 0.0]], np.float32)
+        ends = t in (2, 6)
+        buf.add(obs, obs + 1, np.array([[0.1]], np.float32), np.array([0.0]), np.array([ends]),
+                [{"TimeLimit.truncated": True}] if ends else [{}])
+    assert buf.current_round == 2
+    # the authors' numbers (scale 1): expert rows 1/2 trajectories; at round 2 round 0 is penalised
+    # by 1 over the 2 episodes completed in rounds 0-1, round 1 (just finished) and 2 get 0
+    np.testing.assert_allclose(buf.expert_rewards, [0.5, 0.5, 0.5])
+    np.testing.assert_allclose(buf.rewards[:10, 0], [-0.5] * 4 + [0.0] * 6)
+    with pytest.raises(Exception, match="trajectories"):
+        box_buffer(labels="adril", weighting="authors")  # ExpertRows without n_trajectories
+
+
 def test_discrete_buffer():
     buf = ImitationReplayBuffer(10, BOX_OBS, gym.spaces.Discrete(3), device="cpu", expert=make_expert(2, discrete=True), labels="sqil")
     buf.add(np.zeros((1, 2), np.float32), np.zeros((1, 2), np.float32), np.array([[2]]), np.array([0.0]), np.array([False]), [{}])

@@ -50,13 +50,44 @@ def test_adril_counts_given_explicitly_override_the_array():
     np.testing.assert_allclose(adril_rewards(np.array([E]), 3, n_expert=10, n_past=4), [0.1])
 
 
-def test_adril_rounds_weighting_is_the_authors_code():
+def test_adril_rounds_weighting_by_hand():
     rounds = np.array([E, 0, 1, 2, 3])
-    # the authors' buffer: expert +1, earlier rounds -1/k, current round 0 (k = 3)
+    # expert +1, earlier rounds -1/k, current round 0 (k = 3)
     np.testing.assert_allclose(adril_rewards(rounds, 3, weighting="rounds"), [1, -1 / 3, -1 / 3, -1 / 3, 0], rtol=1e-6)
     assert adril_weights(5, 0, 0, "rounds") == (1.0, 0.0)
     with pytest.raises(ValueError, match="weighting"):
         adril_weights(5, 1, 1, "bogus")
+
+
+def authors_sample_rewards(tags, buffer_iter, n_learner, n_expert_trajs):
+    """The arithmetic of the authors' AdRILReplayBuffer._get_samples (standard sampling): expert rows
+    carry the tag -1, learner rows the env wrapper's iteration when they were collected."""
+    tags = np.asarray(tags, dtype=float)
+    learner, expert = tags >= 0, tags < 0
+    past = learner & (tags < buffer_iter)
+    r = np.where(past, -1.0, 0.0)
+    if buffer_iter > 0:
+        r = r / n_learner
+    return np.where(expert, 1.0 / n_expert_trajs, r)
+
+
+def test_adril_authors_weighting_matches_the_authors_loop_round_by_round():
+    # Their loop: learn(1250) once per round j = 1, 2, ...; during round j the wrapper tags rows with
+    # its iteration (0 in round 1, j from round 2 on: set_iter(j + 1) after round j), and the buffer
+    # has iter = j - 1 and N_learner = the episodes completed so far (one 1000-step episode a round).
+    # moma's round k is their round k + 1.
+    n_trajs = 5
+    for k in range(7):
+        moma_rounds = np.array([E, E] + [r for r in range(k + 1) for _ in range(2)])
+        tags = np.array([-1, -1] + [(0 if r == 0 else r + 1) for r in range(k + 1) for _ in range(2)])
+        expected = authors_sample_rewards(tags, buffer_iter=k, n_learner=k, n_expert_trajs=n_trajs)
+        got = adril_rewards(moma_rounds, k, n_expert=n_trajs, n_past=k, weighting="authors")
+        np.testing.assert_allclose(got, expected, rtol=1e-6, err_msg=f"round {k}")
+    # round 3: rounds 0 and 1 penalised (-1/3), round 2 (just finished) and 3 (current) at 0
+    np.testing.assert_allclose(adril_rewards(np.array([E, 0, 1, 2, 3]), 3, n_expert=5, n_past=3, weighting="authors"),
+                               [0.2, -1 / 3, -1 / 3, 0, 0], rtol=1e-6)
+    with pytest.raises(ValueError, match="trajectories"):
+        adril_rewards(np.array([E, 0]), 1, weighting="authors")
 
 
 def test_sqil_labels():

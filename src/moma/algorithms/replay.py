@@ -37,13 +37,15 @@ class ExpertRows:
 
     obs, next_obs (N, *obs_shape) float32; acts (N, act_dim) float32 in SB3's buffer space (Box
     actions rescaled to [-1, 1], as SAC stores them) or (N, 1) int64 for Discrete; dones (N,)
-    float32: 1 where s' is terminal (early termination; truncation is not termination).
+    float32: 1 where s' is terminal (early termination; truncation is not termination);
+    n_trajectories: the demonstrations' trajectories (AdRIL's ``weighting="authors"`` counts them).
     """
 
     obs: np.ndarray
     acts: np.ndarray
     next_obs: np.ndarray
     dones: np.ndarray
+    n_trajectories: int | None = None
 
     def __len__(self) -> int:
         return len(self.obs)
@@ -66,6 +68,7 @@ def expert_rows(dataset, action_space: gym.Space) -> ExpertRows:
         acts=acts,
         next_obs=tr.next_obs.astype(np.float32),
         dones=tr.terminated.astype(np.float32),
+        n_trajectories=len(dataset),
     )
 
 
@@ -82,8 +85,11 @@ class ImitationReplayBuffer(ReplayBuffer):
     sampling: "standard" (uniform over expert and learner rows) or "balanced" (exactly
         ``round(expert_fraction * batch_size)`` expert rows per batch, the rest learner rows).
     round_length: environment steps per round (AdRIL's f_update_freq); None: a single round.
-    weighting: AdRIL's "count" (equation 5) or "rounds" (the authors' code), see ``adril_weights``.
-    reward_scale: factor on AdRIL's rewards; None: |D_E|, so that expert rows get 1 as in SQIL.
+    weighting: AdRIL's "count" (equation 5), "authors" (the authors' code: trajectories and
+        completed episodes for rows, the round just finished unpenalised) or "rounds", see
+        ``moma.game.online.adril_weights``.
+    reward_scale: factor on AdRIL's rewards; None: |D_E|, so that expert rows get 1 as in SQIL
+        (1 under ``weighting="authors"``: the authors' numbers, expert rows 1/N_E).
     kernel: "indicator" (equation 5 as the paper runs it) or "gaussian" (B.2's relaxation) with
         ``bandwidth`` on expert-normalised (s, a) features and ``n_centres`` sampled rows per side.
     seed: the buffer's sampling generator.
@@ -129,10 +135,14 @@ class ImitationReplayBuffer(ReplayBuffer):
             acts=np.asarray(expert.acts).reshape(len(expert), self.action_dim).astype(self.actions.dtype),
             next_obs=np.asarray(expert.next_obs, dtype=np.float32).reshape(len(expert), *self.obs_shape),
             dones=np.asarray(expert.dones, dtype=np.float32).reshape(len(expert)),
+            n_trajectories=expert.n_trajectories,
         )
+        if weighting == "authors" and labels == "adril" and not expert.n_trajectories:
+            raise ConfigError("weighting='authors' needs the expert's number of trajectories (ExpertRows.n_trajectories)")
         self.labels, self.sampling, self.expert_fraction = labels, sampling, float(expert_fraction)
         self.round_length, self.weighting, self.kernel = round_length, weighting, kernel
-        self.reward_scale = float(len(expert) if reward_scale is None else reward_scale)
+        default_scale = 1.0 if weighting == "authors" else len(expert)
+        self.reward_scale = float(default_scale if reward_scale is None else reward_scale)
         self.bandwidth, self.n_centres = float(bandwidth), int(n_centres)
         # The round that produced each learner row: a field of its own (STYLE.md, 4).
         self.rounds = np.full((self.buffer_size, self.n_envs), EXPERT_ROUND - 1, dtype=np.int32)
@@ -174,8 +184,12 @@ class ImitationReplayBuffer(ReplayBuffer):
             self.expert_rewards[:] = sqil_rewards(expert_rounds)
             return
         if self.kernel == "indicator":
-            n_past = int(((rounds >= 0) & (rounds < self.current_round)).sum())
-            kw = dict(n_expert=len(self.expert), n_past=n_past, weighting=self.weighting, scale=self.reward_scale)
+            earlier = (rounds >= 0) & (rounds < self.current_round)
+            if self.weighting == "authors":  # trajectories, and the learner's episodes completed so far
+                n_expert, n_past = int(self.expert.n_trajectories), int((self.dones[:n] * earlier).sum())
+            else:
+                n_expert, n_past = len(self.expert), int(earlier.sum())
+            kw = dict(n_expert=n_expert, n_past=n_past, weighting=self.weighting, scale=self.reward_scale)
             self.rewards[:n] = adril_rewards(rounds, self.current_round, **kw).reshape(rounds.shape)
             self.expert_rewards[:] = adril_rewards(expert_rounds, self.current_round, **kw)
             return

@@ -22,18 +22,23 @@ import torch.nn.functional as F
 #: The round recorded for expert rows (learner rounds are 0, 1, 2, ...).
 EXPERT_ROUND = -1
 
-WEIGHTINGS = ("count", "rounds")
+WEIGHTINGS = ("count", "rounds", "authors")
 
 
 def adril_weights(n_expert: int, n_past: int, current_round: int, weighting: str = "count") -> tuple[float, float]:
     """(w_E, w_L): the reward of an expert row and the penalty of a row of an earlier round.
 
     ``weighting="count"`` is equation (5): w_E = 1/|D_E|, w_L = 1/|D̄_k| (rows of earlier rounds).
-    ``weighting="rounds"`` is what the authors' released code does (gkswamy98/pillbox,
-    learners/adril.py): w_E = 1 and w_L = 1/k, i.e. equation (5) scaled by |D_k| as if |D_E| were
-    one round's size. Both are 0-safe: with no earlier round w_L is 0.
+    ``weighting="authors"`` is what the authors' released code computes (gkswamy98/pillbox,
+    learners/adril.py, ``AdRILReplayBuffer._get_samples``): the same two fractions with
+    trajectories for rows, w_E = 1/(expert trajectories) and w_L = 1/(learner episodes completed
+    so far); the caller passes those two counts as ``n_expert`` and ``n_past``. Relative to an
+    expert row a past row weighs N_E/k at round k (one 1000-step episode a round), against
+    equation (5)'s |D_E|/(1250 k) = 0.8 N_E/k.
+    ``weighting="rounds"``: w_E = 1 and w_L = 1/k, a weaker penalty (N_E times weaker than the
+    authors' code). All are 0-safe: with nothing earlier w_L is 0.
     """
-    if weighting == "count":
+    if weighting in ("count", "authors"):
         w_e = 1.0 / n_expert if n_expert > 0 else 0.0
         w_l = 1.0 / n_past if n_past > 0 else 0.0
     elif weighting == "rounds":
@@ -42,6 +47,20 @@ def adril_weights(n_expert: int, n_past: int, current_round: int, weighting: str
     else:
         raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
     return w_e, w_l
+
+
+def penalised(rounds: np.ndarray, current_round: int, weighting: str = "count") -> np.ndarray:
+    """Which learner rows count as earlier rounds' data at round ``current_round`` (bool, like ``rounds``).
+
+    Equation (5): every round before the current one. ``weighting="authors"``: the authors'
+    loop tags the rows of its first round 0 and those of its round j >= 2 with j, and penalises
+    tags below the round index it last set, so from round 2 on (0-based) the round just finished
+    is left at 0 with the current one: rounds 0 and 1..k-2 at round k.
+    """
+    rounds = np.asarray(rounds)
+    if weighting == "authors":
+        return ((rounds == 0) & (current_round >= 1)) | ((rounds >= 1) & (rounds <= current_round - 2))
+    return (rounds >= 0) & (rounds < current_round)
 
 
 def adril_rewards(
@@ -56,16 +75,21 @@ def adril_rewards(
     """AdRIL's reward (minus the cost of equation 5, indicator kernel) of each row, from its round.
 
     rounds: (N,) int, ``EXPERT_ROUND`` (-1) for expert rows, the learner round 0, 1, ... otherwise.
-    current_round: k; rows of round k (or later) are the current round's and get 0.
+    current_round: k; rows of round k (or later) are the current round's and get 0 (under
+    ``weighting="authors"`` the round before too, see ``penalised``).
     n_expert, n_past: |D_E| and |D̄_k|; counted in ``rounds`` when not given (pass them when the
     rows are split across arrays, as in ``moma.algorithms.online.ImitationReplayBuffer``).
+    ``weighting="authors"`` needs both: the expert's trajectories and the learner's completed
+    episodes of the rounds before k.
     scale: a positive factor on every reward (it does not change the optimal policy; the learners
     use |D_E| so that expert rows get 1, as in SQIL).
     Returns (N,) float32.
     """
     rounds = np.asarray(rounds)
     expert = rounds == EXPERT_ROUND
-    past = (rounds >= 0) & (rounds < current_round)
+    past = penalised(rounds, current_round, weighting)
+    if weighting == "authors" and (n_expert is None or n_past is None):
+        raise ValueError("weighting='authors' counts trajectories: pass n_expert (expert trajectories) and n_past (learner episodes)")
     if n_expert is None:
         n_expert = int(expert.sum())
     if n_past is None:
