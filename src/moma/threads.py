@@ -46,6 +46,12 @@ ENV_VAR = "MOMA_THREADS"
 #: only with OpenMP's spinning wait, which is what collapses on a shared machine; no one setting
 #: is within 10% of the best in both for those three. MOMA_THREADS=2 is the choice for a machine
 #: known to be idle.
+#:
+#: A load-adaptive count (two threads while the machine is idle, one beside a busy process) would
+#: be near the best in both, but a run's numbers depend on its thread count: from one seed BC and
+#: AdVIL learn different weights at 1 and 2 threads, the same at 2 and 2
+#: (benchmarks/thread_numbers.py). The count is therefore fixed for a whole run and recorded, so
+#: that a seed gives the same numbers whatever else the machine runs.
 DEFAULT_THREADS = 1
 
 #: The wait policy moma asks OpenMP for when torch has not loaded yet ($OMP_WAIT_POLICY, if set,
