@@ -10,6 +10,10 @@ A run folder is a store's ``runs/<run id>`` (it holds metrics.jsonl and evals.js
 deterministic policy out for one evaluation episode: J, how much of the episode it stands still
 (|forward speed| < 0.1), how far its states are from the nearest expert state (against the expert
 states' own spacing), and the critic's value Q(s, pi(s)) on its states against the expert's.
+It needs a checkpoint (a run stopped or still going: a finished run keeps its policy only), the
+run's demonstrations at the path its spec.json names (relative paths from where the run was
+started), and a SAC learner (SQIL, AdRIL); "still" reads the Bullet locomotion envs' speed.
+One episode from one seed: a probe, not an evaluation.
 """
 
 from __future__ import annotations
@@ -58,9 +62,12 @@ def probe(run: Path, seed: int = 1_000_000, steps: int = 1000) -> dict[str, floa
     learner = build_learner(spec)
     payload = load_checkpoint_file(run / "checkpoint.pt")
     if payload is None:
-        raise SystemExit(f"{run}: no checkpoint.pt to probe")
+        raise SystemExit(f"{run}: no checkpoint.pt to probe (a finished run keeps its policy only)")
     learner.load_state_dict(payload["state"]["learner"])
-    model, expert = learner.model, learner.model.replay_buffer.expert
+    model = learner.model
+    if not hasattr(model, "critic") or not hasattr(model.replay_buffer, "expert"):
+        raise SystemExit(f"{run}: --probe reads a SAC critic and an imitation replay buffer (SQIL, AdRIL), not {spec.algorithm}'s")
+    expert = model.replay_buffer.expert
 
     def q_pi(obs):
         with torch.no_grad():

@@ -50,10 +50,10 @@ def measure(kind: str, env_id: str) -> dict:
     budget = getattr(cfg, "steps", None) or cfg.total_timesteps
     learner = Learner(env_id, demos=demos, config=cfg, seed=0)
     learner.learn(min(100, SLICE[kind] // 10))  # warm-up: building the model, the first batches
-    t0 = time.perf_counter()
+    start, t0 = learner.step, time.perf_counter()
     learner.learn(SLICE[kind])
     train_s = time.perf_counter() - t0
-    rate = SLICE[kind] / train_s
+    rate = (learner.step - start) / train_s  # PPO and SAC take whole rollouts: more than asked
     t0 = time.perf_counter()
     result = moma.evaluate(learner.policy, env_id, n_episodes=EPISODES)
     eval_s = time.perf_counter() - t0

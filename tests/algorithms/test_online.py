@@ -269,3 +269,12 @@ def test_policy_conversion_matches_sb3_predictions(pendulum_demos):
     np.testing.assert_allclose(pol.act(obs), model.predict(obs, deterministic=True)[0], rtol=1e-5, atol=1e-6)
     assert model.replay_buffer.rounds.dtype == np.int32 and len(model.replay_buffer.expert) == 100
     assert (model.replay_buffer.rounds == EXPERT_ROUND - 1).all()  # no learner row yet
+
+
+def test_authors_weighting_refuses_rounds_with_no_completed_episode():
+    # their code divides by the learner's completed episodes: rounds shorter than an episode
+    rows = make_expert(3)
+    buf = box_buffer(labels="adril", round_length=4, sampling="standard", weighting="authors",
+                     expert=ExpertRows(rows.obs, rows.acts, rows.next_obs, rows.dones, n_trajectories=2))
+    with pytest.raises(Exception, match="completed episodes"):
+        add_learner_steps(buf, 4)  # round 0 ends without an episode end

@@ -91,3 +91,13 @@ def test_every_paper_figure_override_is_a_field_of_its_algorithms_config():
                 config = importlib.import_module(f"moma.algorithms.{spec.algorithm}").Config
                 fields = {f.name for f in dataclasses.fields(config)}
                 assert set(spec.overrides) <= fields, (name, scale, spec.algorithm, set(spec.overrides) - fields)
+
+
+def test_every_paper_run_kind_has_a_measured_time_estimate():
+    # a kind missing from the table silently falls back to a generic minute per run
+    from moma.experiments.figures import _SECONDS
+
+    for name in GRIDS:
+        for scale in ("paper", "quick"):
+            missing = {s.algorithm for s in get_figure(name).runs(scale)} - {a for a, sc in _SECONDS if sc == scale}
+            assert not missing, f"{name} ({scale}): no time estimate for {sorted(missing)}"

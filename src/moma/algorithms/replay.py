@@ -187,6 +187,11 @@ class ImitationReplayBuffer(ReplayBuffer):
             earlier = (rounds >= 0) & (rounds < self.current_round)
             if self.weighting == "authors":  # trajectories, and the learner's episodes completed so far
                 n_expert, n_past = int(self.expert.n_trajectories), int((self.dones[:n] * earlier).sum())
+                if self.current_round >= 1 and n_past == 0:  # the authors' code divides by zero here
+                    raise ConfigError(
+                        f"AdRIL weighting='authors' divides by the learner's completed episodes, and none ended "
+                        f"in the {self.current_round} round(s) of {self.round_length} steps so far (rounds shorter "
+                        f"than an episode?): use weighting='count', or a longer f_update_freq")
             else:
                 n_expert, n_past = len(self.expert), int(earlier.sum())
             kw = dict(n_expert=n_expert, n_past=n_past, weighting=self.weighting, scale=self.reward_scale)

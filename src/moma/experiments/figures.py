@@ -50,18 +50,23 @@ _QUICK = {
 
 #: Seconds per run on this kind of machine (one core), by (algorithm, scale). Offline and online:
 #: ``python benchmarks/run_cost.py`` on a 2-core AMD EPYC with one other busy process (a sweep's
-#: second worker): rates of BC 1390 updates/s, ValueDICE 61, AdVIL 25.5, PPO (GAIL) 320-370 env
-#: steps/s, SAC (SQIL, AdRIL) 56-62; one evaluation (10 episodes) 7-8 s; plus about 10 s to start
+#: second worker): rates of BC 1390 updates/s, ValueDICE 61, AdVIL 25.5, PPO (GAIL) 720 env
+#: steps/s, SAC (SQIL, AdRIL) 56-64; one evaluation (10 episodes) 7-8 s; plus about 10 s to start
 #: a process. Checked against whole runs on the same machine: BC 82-124 s (predicted 79 s before
-#: start-up), AdRIL 150k steps in 45 min including its evaluations (2 h 32 min for 500k). Ant's
-#: runs cost the same as HalfCheetah's within 10% (AdVIL's budget is twice as long there).
+#: start-up), AdRIL 150k steps in 45 min including its evaluations (about 2 h 30 min for 500k;
+#: the slice predicts 2 h 11 min). GAIL's has not been checked against a whole run. Ant's runs cost
+#: the same as HalfCheetah's within 10% (AdVIL's budget is twice as long there).
 _SECONDS = {
     ("bc", "paper"): 90, ("bc", "quick"): 20,
     ("valuedice", "paper"): 8200, ("valuedice", "quick"): 100,
     ("advil", "paper"): 2000, ("advil", "quick"): 215,  # 50k steps on HalfCheetah, 100k on Ant
-    ("gail", "paper"): 1600, ("gail", "quick"): 100,
+    ("gail", "paper"): 870, ("gail", "quick"): 75,
     ("sqil", "paper"): 9100, ("sqil", "quick"): 400,
     ("adril", "paper"): 9100, ("adril", "quick"): 370,
+    # measured on LunarLander, one core of a shared 2-core AMD EPYC: at paper scale (5 seeds each)
+    # DAgger 111-141 s and DAeQuIL 85-107 s a run, quick (2 seeds) 27-28 s and 21-23 s
+    ("dagger", "paper"): 125, ("dagger", "quick"): 28,
+    ("daequil", "paper"): 100, ("daequil", "quick"): 22,
     ("bounds", "paper"): 20, ("bounds", "quick"): 5,
 }
 

@@ -36,7 +36,8 @@ def adril_weights(n_expert: int, n_past: int, current_round: int, weighting: str
     expert row a past row weighs N_E/k at round k (one 1000-step episode a round), against
     equation (5)'s |D_E|/(1250 k) = 0.8 N_E/k.
     ``weighting="rounds"``: w_E = 1 and w_L = 1/k, a weaker penalty (N_E times weaker than the
-    authors' code). All are 0-safe: with nothing earlier w_L is 0.
+    authors' code); the learners multiply it by ``reward_scale`` (|D_E| by default, so expert rows
+    get |D_E| there). All are 0-safe: with nothing earlier w_L is 0.
     """
     if weighting in ("count", "authors"):
         w_e = 1.0 / n_expert if n_expert > 0 else 0.0
