@@ -272,7 +272,7 @@ def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path):
     cluster = _tree(proc.pid)  # raylet, GCS, the task workers (in sessions of their own)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err
+    assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err, (proc.returncode, err[-3000:])
     for run_id in running:  # the cancelled tasks recorded their runs as interrupted
         assert (store.status(run_id)["state"], store.status(run_id)["note"]) == ("pending", "interrupted")
     deadline = time.time() + 10
