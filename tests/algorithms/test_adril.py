@@ -120,3 +120,11 @@ def test_restarting_schedule_follows_env_steps_when_learn_is_called_in_pieces(pe
         t = learner.step
         expected = cfg.learning_rate * (1 - (t % 100) / 100)
         assert learner.model.lr_schedule(learner.model._current_progress_remaining) == pytest.approx(expected)
+
+
+def test_ant_preset_samples_balanced_as_c3_says():
+    from moma import AdRIL
+
+    assert AdRIL.config_for("AntBulletEnv-v0").sampling == "balanced"
+    assert AdRIL.config_for("HalfCheetahBulletEnv-v0").sampling == "standard"
+    assert AdRIL.config_for("AntBulletEnv-v0", sampling="standard").sampling == "standard"  # overrides win

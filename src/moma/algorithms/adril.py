@@ -66,10 +66,16 @@ def buffer_kwargs(cfg: Config, expert) -> dict:
     )
 
 
+#: Environment presets (``AdRIL.config_for(env)``, ``moma train``, ``moma reproduce``): C.3 samples
+#: an expert trajectory with probability 1/2 on Ant, uniformly over the buffer on HalfCheetah.
+PRESETS = {"AntBulletEnv-v0": {"sampling": "balanced"}}
+
+
 class AdRIL(OffPolicyLearner):
     """AdRIL as a moma learner: ``AdRIL(env, demos=..., config=AdRIL.Config(...), seed=0).learn(n)``."""
 
     name = NAME
     Config = Config
+    presets = PRESETS
 
     buffer_kwargs = staticmethod(buffer_kwargs)
