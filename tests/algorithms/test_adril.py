@@ -122,9 +122,13 @@ def test_restarting_schedule_follows_env_steps_when_learn_is_called_in_pieces(pe
         assert learner.model.lr_schedule(learner.model._current_progress_remaining) == pytest.approx(expected)
 
 
-def test_ant_preset_samples_balanced_as_c3_says():
+def test_bullet_presets_sample_as_c3_says_and_weigh_as_the_authors_code():
     from moma import AdRIL
 
     assert AdRIL.config_for("AntBulletEnv-v0").sampling == "balanced"
     assert AdRIL.config_for("HalfCheetahBulletEnv-v0").sampling == "standard"
     assert AdRIL.config_for("AntBulletEnv-v0", sampling="standard").sampling == "standard"  # overrides win
+    for env in ("HalfCheetahBulletEnv-v0", "AntBulletEnv-v0"):
+        assert AdRIL.config_for(env).weighting == "authors"
+    assert AdRIL.config_for("Pendulum-v1").weighting == "count"  # equation (5) elsewhere
+    assert AdRIL.config_for("HalfCheetahBulletEnv-v0", weighting="count").weighting == "count"

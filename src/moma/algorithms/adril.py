@@ -66,9 +66,18 @@ def buffer_kwargs(cfg: Config, expert) -> dict:
     )
 
 
-#: Environment presets (``AdRIL.config_for(env)``, ``moma train``, ``moma reproduce``): C.3 samples
-#: an expert trajectory with probability 1/2 on Ant, uniformly over the buffer on HalfCheetah.
-PRESETS = {"AntBulletEnv-v0": {"sampling": "balanced"}}
+#: Environment presets (``AdRIL.config_for(env)``, ``moma train``, ``moma reproduce``):
+#: - on the paper's Bullet tasks the rewards are those of the authors' released buffer
+#:   (``weighting="authors"``), which produced the paper's curves: on HalfCheetah with 5
+#:   trajectories it reached the expert at 150k on seeds 0, 1 and 2 (2152.3, 2173.4, 2147.4),
+#:   where equation (5)'s weighting (``"count"``, the default elsewhere) missed on seed 1
+#:   (-1488.6; the documentation's results page has the runs and the diagnosis);
+#: - C.3 samples an expert trajectory with probability 1/2 on Ant, uniformly over the buffer on
+#:   HalfCheetah.
+PRESETS = {
+    "HalfCheetahBulletEnv-v0": {"weighting": "authors"},
+    "AntBulletEnv-v0": {"weighting": "authors", "sampling": "balanced"},
+}
 
 
 class AdRIL(OffPolicyLearner):
