@@ -227,3 +227,11 @@ def test_adam_steps_equal_single_tensor_adam_with_transposed_gradients():
             opt.step()
         results.append(p.detach())
     torch.testing.assert_close(results[0], results[1])
+
+
+def test_advil_preset_trains_ant_for_c3s_100k_steps():
+    from moma import AdVIL
+
+    assert AdVIL.config_for("AntBulletEnv-v0").steps == 100_000
+    assert AdVIL.config_for("HalfCheetahBulletEnv-v0").steps == 50_000
+    assert AdVIL.config_for("AntBulletEnv-v0", steps=7).steps == 7  # overrides win

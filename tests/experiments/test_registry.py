@@ -72,7 +72,10 @@ def test_offline_paper_grid_matches_the_paper():
     runs = get_figure("offline").runs("paper")
     assert sorted({s.n_trajectories for s in runs}) == [5, 10, 15, 20, 25]
     assert sorted({s.seed for s in runs}) == [0, 1, 2, 3, 4]
-    advil = {s.env: s.overrides["steps"] for s in runs if s.algorithm == "advil"}
+    # AdVIL's budget (C.3: 50k steps on HalfCheetah, 100k on Ant): its preset, as the trainer applies it
+    from moma import AdVIL
+
+    advil = {s.env: AdVIL.config_for(s.env, **s.overrides).steps for s in runs if s.algorithm == "advil"}
     assert advil == {"HalfCheetahBulletEnv-v0": 50_000, "AntBulletEnv-v0": 100_000}
     assert all(s.trusted and s.data.endswith(f"{s.env}/demos.npz") for s in runs)
 

@@ -186,6 +186,10 @@ class AdVILStack:
 #: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.
 STACK = AdVILStack
 
+#: The paper's per-environment settings (``AdVIL.config_for(env)``; the CLI's defaults): C.3
+#: trains 50k steps on HalfCheetah (the Config's default) and 100k on Ant.
+PRESETS = {"AntBulletEnv-v0": {"steps": 100_000}}
+
 
 class AdVIL(O.OfflineLearner):
     """AdVIL as a moma learner: ``AdVIL(env, demos=..., config=AdVIL.Config(...), seed=0).learn(n)``."""
@@ -193,3 +197,4 @@ class AdVIL(O.OfflineLearner):
     name = NAME
     Config = Config
     Stack = AdVILStack
+    presets = PRESETS

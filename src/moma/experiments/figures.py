@@ -107,11 +107,9 @@ def _grid(algorithms, envs, sizes, seeds, scale, extra=None):
 # -- offline: J against the number of expert trajectories (BC, ValueDICE, AdVIL) ---------------
 
 def _offline_runs(scale: str) -> list[RunSpec]:
-    if scale == "paper":
-        def advil_steps(algorithm, env):
-            return {"steps": 100_000 if env == ANT else 50_000} if algorithm == "advil" else {}
+    if scale == "paper":  # AdVIL's 100k steps on Ant come from its preset (C.3)
         return _grid(["bc", "valuedice", "advil"], [HALF_CHEETAH, ANT], lambda env: [5, 10, 15, 20, 25],
-                     range(5), scale, advil_steps)
+                     range(5), scale)
     return _grid(["bc", "valuedice", "advil"], [HALF_CHEETAH], lambda env: [5, 25], range(2), scale)
 
 
