@@ -69,7 +69,8 @@ def buffer_kwargs(cfg: Config, expert) -> dict:
 #: Environment presets (``AdRIL.config_for(env)``, ``moma train``, ``moma reproduce``):
 #: - on the paper's Bullet tasks the rewards are those of the authors' released buffer
 #:   (``weighting="authors"``), which produced the paper's curves: on HalfCheetah with 5
-#:   trajectories it reached the expert at 150k on seeds 0, 1 and 2 (2152.3, 2173.4, 2147.4),
+#:   trajectories it reached the expert at 150k on seeds 0 to 4 (2152.3, 2173.4, 2147.4,
+#:   2161.6, 2134.5; mean 2153.8 +- 6.6, the paper 2176 +- 7),
 #:   where equation (5)'s weighting (``"count"``, the default elsewhere) missed on seed 1
 #:   (-1488.6; the documentation's results page has the runs and the diagnosis);
 #: - C.3 samples an expert trajectory with probability 1/2 on Ant, uniformly over the buffer on
