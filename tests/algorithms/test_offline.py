@@ -172,12 +172,12 @@ def test_policy_export_matches_the_trained_network(tmp_path):
     from moma.policies import load_policy
 
     data = pendulum_data()
-    for module in (bc, advil, valuedice):
-        learner = module.STACK(small(module, steps=5), data, [0, 1])
+    for module, kw in ((bc, {}), (bc, {"activation": "tanh"}), (advil, {}), (valuedice, {})):
+        learner = module.STACK(small(module, steps=5, **kw), data, [0, 1])
         O.fit(learner, 5, log_every=5, progress=False)
         obs = data.dataset.pairs()[0][:8]
         policy = learner.policy(1)
-        path = policy.save(tmp_path / f"{module.NAME}.zip")
+        path = policy.save(tmp_path / f"{module.NAME}-{len(kw)}.zip")
         again = load_policy(path)
         with torch.no_grad():
             raw = learner.pi(torch.as_tensor(data.normalize(obs)).unsqueeze(0).expand(2, -1, -1).contiguous())[1]
@@ -235,3 +235,11 @@ def test_advil_preset_trains_ant_for_c3s_100k_steps():
     assert AdVIL.config_for("AntBulletEnv-v0").steps == 100_000
     assert AdVIL.config_for("HalfCheetahBulletEnv-v0").steps == 50_000
     assert AdVIL.config_for("AntBulletEnv-v0", steps=7).steps == 7  # overrides win
+
+
+def test_bc_tanh_network_fits_and_bad_activation_is_refused():
+    data = pendulum_data(n_trajs=5)
+    curve = _metric_curve(bc, small(bc, steps=300, hidden=(64, 64), activation="tanh"), data, "mse", steps=300)
+    assert curve[-1] < 0.2 * curve[0]
+    with pytest.raises(O.ConfigError, match="activation"):
+        bc.STACK(small(bc, activation="sigmoid"), data, [0])

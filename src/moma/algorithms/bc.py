@@ -36,6 +36,7 @@ class Config:
     l2_weight: float = field(0.0, "L2 weight penalty (Table 7: 0)")
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions")
     hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions")
+    activation: str = field("relu", "hidden activation: 'relu' (C.2) or 'tanh' (SB3's policy, which the authors' BC ran)")
     init: str = field("torch", "weight init: 'torch' (nn.Linear's) or 'orthogonal'")
     normalize_obs: bool = field(True, "normalise states with the expert data")
     normalize_eps: float = field(1e-3, "added to the expert std when normalising")
@@ -56,17 +57,20 @@ class BCStack:
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
         if cfg.loss not in ("mse", "gaussian"):
             raise O.ConfigError(f"BC loss must be 'mse' or 'gaussian', got {cfg.loss!r}")
+        if cfg.activation not in ("relu", "tanh"):
+            raise O.ConfigError(f"BC activation must be 'relu' or 'tanh', got {cfg.activation!r}")
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         self.hidden = tuple(cfg.hidden_discrete if data.discrete else cfg.hidden)
         self.gaussian = cfg.loss == "gaussian" and not data.discrete
-        self.pi = O.StackedMLP((data.obs_dim, *self.hidden, data.act_dim), [O.generator(s) for s in self.seeds], init=cfg.init)
+        self.pi = O.StackedMLP((data.obs_dim, *self.hidden, data.act_dim), [O.generator(s) for s in self.seeds], init=cfg.init,
+                               activation=cfg.activation)
         self.params = self.pi.parameters()
         if self.gaussian:
             self.log_std = torch.zeros(len(self.seeds), data.act_dim, requires_grad=True)
             self.params.append(self.log_std)
         self.opt = O.make_adam(self.params, cfg.lr)
         # The common case (MSE, no L2) skips autograd: about 1.25x the steps per CPU second at batch 32.
-        self.manual_backward = not data.discrete and not self.gaussian and not cfg.l2_weight
+        self.manual_backward = not data.discrete and not self.gaussian and not cfg.l2_weight and cfg.activation == "relu"
         self.random = O.StackedRandomness(self.seeds)
 
     def draw_chunk(self, chunk: int) -> dict[str, torch.Tensor]:
@@ -102,7 +106,7 @@ class BCStack:
 
         d = self.data
         head = "gaussian" if self.gaussian else None
-        policy = MomaPolicy(d.observation_space, d.action_space, hidden=self.hidden, activation="relu", head=head,
+        policy = MomaPolicy(d.observation_space, d.action_space, hidden=self.hidden, activation=self.cfg.activation, head=head,
                             squash="none", obs_normalizer=d.normalizer, rescale_actions=d.scaler is not None,
                             meta={"algorithm": NAME, "seed": self.seeds[k]})
         self.pi.copy_to(k, policy.net)
