@@ -187,6 +187,18 @@ def _start_reproduce(store: Store, executor: str = "local") -> subprocess.Popen:
     return proc
 
 
+def _ends(store: Store, run_ids) -> dict[str, str]:
+    """How each run ended: "interrupted" (pending, noted interrupted), "complete", or its raw state."""
+    out = {}
+    for run_id in run_ids:
+        st = store.status(run_id)
+        if (st["state"], st["note"]) == ("pending", "interrupted"):
+            out[run_id] = "interrupted"
+        else:
+            out[run_id] = "complete" if st["state"] == "complete" else f"{st['state']} ({st['note']})"
+    return out
+
+
 def _gone_within(pgid: int, seconds: float) -> list[int]:
     deadline = time.time() + seconds
     while (alive := _alive_in_group(pgid)) and time.time() < deadline:
@@ -211,16 +223,19 @@ def test_sigterm_to_the_driver_alone_stops_its_workers_and_marks_their_runs(tmp_
     assert time.time() - t0 < 5, "the driver took too long to stop"
     assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err
     assert _gone_within(proc.pid, 5) == []  # no worker trains on
-    for run_id in running:  # recorded by their workers as interrupted, not left "running"
-        st = store.status(run_id)
-        assert (st["state"], st["note"]) == ("pending", "interrupted")
+    # Recorded by their workers as interrupted, not left "running"; a run that was near its end
+    # when the states were read may have completed before the signal reached its worker.
+    ends = _ends(store, running)
+    assert "interrupted" in ends.values() and set(ends.values()) <= {"interrupted", "complete"}, ends
+    for run_id in (r for r, end in ends.items() if end == "interrupted"):
         assert "interrupted" in (store.run_dir(run_id) / "log.txt").read_text()
     assert "running" not in _states(store).values()
 
     summary = _sweep_again(store)  # what rerunning moma reproduce does, in this process
     assert summary.ok and set(summary.completed) | set(summary.skipped) == set(store.run_ids())
-    resumed = [r for r in running if store.status(r)["resumed"]]
-    assert resumed and all(store.status(r)["starts"] == 2 and store.status(r)["note"] is None for r in running)
+    interrupted = [r for r, end in ends.items() if end == "interrupted"]
+    resumed = [r for r in interrupted if store.status(r)["resumed"]]  # the one past its first checkpoint, at least
+    assert resumed and all(store.status(r)["starts"] == 2 and store.status(r)["note"] is None for r in interrupted)
 
 
 def test_sigkill_of_the_driver_stops_its_workers(tmp_path):
@@ -230,8 +245,8 @@ def test_sigkill_of_the_driver_stops_its_workers(tmp_path):
     proc.kill()  # the driver only; its workers notice (PR_SET_PDEATHSIG, or their watch thread)
     proc.wait()
     assert _gone_within(proc.pid, 5) == []
-    for run_id in running:
-        assert store.status(run_id)["state"] == "pending" and store.status(run_id)["note"] == "interrupted"
+    ends = _ends(store, running)  # interrupted, or completed before the kill reached its worker
+    assert "interrupted" in ends.values() and set(ends.values()) <= {"interrupted", "complete"}, ends
     assert _sweep_again(store).ok
 
 
@@ -273,8 +288,8 @@ def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err, (proc.returncode, err[-3000:])
-    for run_id in running:  # the cancelled tasks recorded their runs as interrupted
-        assert (store.status(run_id)["state"], store.status(run_id)["note"]) == ("pending", "interrupted")
+    ends = _ends(store, running)  # the cancelled tasks recorded their runs as interrupted (or completed first)
+    assert "interrupted" in ends.values() and set(ends.values()) <= {"interrupted", "complete"}, ends
     deadline = time.time() + 10
     while (alive := [p for p in cluster if pid_alive(p)]) and time.time() < deadline:
         time.sleep(0.1)
