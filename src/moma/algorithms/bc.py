@@ -69,7 +69,7 @@ class BCStack:
             self.log_std = torch.zeros(len(self.seeds), data.act_dim, requires_grad=True)
             self.params.append(self.log_std)
         self.opt = O.make_adam(self.params, cfg.lr)
-        # The common case (MSE, no L2) skips autograd: about 1.25x the steps per CPU second at batch 32.
+        # The common case (MSE, ReLU, no L2) skips autograd: about 1.25x the steps per CPU second at batch 32.
         self.manual_backward = not data.discrete and not self.gaussian and not cfg.l2_weight and cfg.activation == "relu"
         self.random = O.StackedRandomness(self.seeds)
 
