@@ -146,7 +146,7 @@ _REPRODUCE = textwrap.dedent(
     from moma import cli
     from moma.experiments.registry import get_figure, register_figure
     toy = get_figure("toy")
-    slow = [dataclasses.replace(s, overrides={**s.overrides, "sleep_per_step": 0.01, "checkpoint_every": 20})
+    slow = [dataclasses.replace(s, overrides={**s.overrides, "sleep_per_step": float(sys.argv[3]), "checkpoint_every": 20})
             for s in toy.runs("quick")[:4]]
     register_figure("toy-slow", dataclasses.replace(toy, name="toy-slow", build_runs=lambda scale: slow))
     sys.exit(cli.main(["reproduce", "toy-slow", "--executor", sys.argv[2], "--workers", "2",
@@ -174,9 +174,9 @@ def _alive_in_group(pgid: int) -> list[int]:
     return [pid for pid, (state, _, pgrp) in _processes().items() if pgrp == pgid and state != "Z"]
 
 
-def _start_reproduce(store: Store, executor: str = "local") -> subprocess.Popen:
+def _start_reproduce(store: Store, executor: str = "local", sleep_per_step: float = 0.01) -> subprocess.Popen:
     """``moma reproduce`` of 4 slow toy runs, stopped once a run is past its first checkpoint."""
-    proc = subprocess.Popen([sys.executable, "-c", _REPRODUCE, str(store.root), executor],
+    proc = subprocess.Popen([sys.executable, "-c", _REPRODUCE, str(store.root), executor, str(sleep_per_step)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 60
     while not any(s == "running" and (store.run_dir(r) / "checkpoint.pt").exists() for r, s in _states(store).items()):
@@ -282,7 +282,9 @@ def _tree(pid: int) -> set[int]:
 def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path):
     pytest.importorskip("ray")
     store = Store(tmp_path / "store")
-    proc = _start_reproduce(store, "ray")
+    # Runs of about 10 s: a cancelled Ray task can take seconds to stop, and a 2 s run would
+    # complete first (it did, on a fast machine), which proves nothing either way.
+    proc = _start_reproduce(store, "ray", sleep_per_step=0.05)
     running = {r for r, s in _states(store).items() if s == "running"}
     cluster = _tree(proc.pid)  # raylet, GCS, the task workers (in sessions of their own)
     proc.send_signal(signal.SIGTERM)
