@@ -57,8 +57,6 @@ class BCStack:
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
         if cfg.loss not in ("mse", "gaussian"):
             raise O.ConfigError(f"BC loss must be 'mse' or 'gaussian', got {cfg.loss!r}")
-        if cfg.activation not in ("relu", "tanh"):
-            raise O.ConfigError(f"BC activation must be 'relu' or 'tanh', got {cfg.activation!r}")
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         self.hidden = tuple(cfg.hidden_discrete if data.discrete else cfg.hidden)
         self.gaussian = cfg.loss == "gaussian" and not data.discrete

@@ -88,14 +88,12 @@ def _release(env: str) -> str | bool:
     return released_pin(f"{env}/demos.npz") or False
 
 
-def _grid(algorithms, envs, sizes, seeds, scale, extra=None):
-    """Runs over algorithms x envs x sizes x seeds; ``extra(algorithm, env)`` adds overrides."""
+def _grid(algorithms, envs, sizes, seeds, scale):
+    """Runs over algorithms x envs x sizes x seeds (per-environment settings: the algorithms' presets)."""
     specs = []
     for env in envs:
         for algorithm in algorithms:
             overrides = dict(_QUICK.get(algorithm, {})) if scale == "quick" else {}
-            if extra:
-                overrides.update(extra(algorithm, env))
             for n in sizes(env):
                 for seed in seeds:
                     specs.append(RunSpec(algorithm, env, seed=seed, data=_demos(env) if n else None,
