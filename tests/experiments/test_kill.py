@@ -142,7 +142,9 @@ def test_sigterm_stops_a_command_as_an_interrupt_and_the_rerun_resumes(tmp_path)
 
 _REPRODUCE = textwrap.dedent(
     """
-    import dataclasses, sys
+    import dataclasses, signal, sys
+    if sys.argv[4] == "1":  # as a script's `moma reproduce ... &` starts it: the shell ignores SIGINT
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     from moma import cli
     from moma.experiments.registry import get_figure, register_figure
     toy = get_figure("toy")
@@ -174,9 +176,11 @@ def _alive_in_group(pgid: int) -> list[int]:
     return [pid for pid, (state, _, pgrp) in _processes().items() if pgrp == pgid and state != "Z"]
 
 
-def _start_reproduce(store: Store, executor: str = "local", sleep_per_step: float = 0.01) -> subprocess.Popen:
-    """``moma reproduce`` of 4 slow toy runs, stopped once a run is past its first checkpoint."""
-    proc = subprocess.Popen([sys.executable, "-c", _REPRODUCE, str(store.root), executor, str(sleep_per_step)],
+def _start_reproduce(store: Store, executor: str = "local", sleep_per_step: float = 0.01,
+                     ignore_sigint: bool = False) -> subprocess.Popen:
+    """``moma reproduce`` of 4 slow toy runs, returned once a run is past its first checkpoint."""
+    args = [sys.executable, "-c", _REPRODUCE, str(store.root), executor, str(sleep_per_step), str(int(ignore_sigint))]
+    proc = subprocess.Popen(args,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 60
     while not any(s == "running" and (store.run_dir(r) / "checkpoint.pt").exists() for r, s in _states(store).items()):
@@ -279,18 +283,17 @@ def _tree(pid: int) -> set[int]:
     return found
 
 
-# slow (out of the default suite) since the Intel machine of the ninth session: in fresh-clone
-# CI runs there, both toy runs completed (2 s runs, then 10 s runs) before the SIGTERM'd driver's
-# cancellation stopped them, though the test passed in the working tree; not yet understood.
-@pytest.mark.slow
-def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path):
+@pytest.mark.parametrize("ignore_sigint", [False, True], ids=["foreground", "sigint-ignored"])
+def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path, ignore_sigint):
     pytest.importorskip("ray")
     store = Store(tmp_path / "store")
-    # Runs of about 10 s: a cancelled Ray task can take seconds to stop, and a 2 s run would
-    # complete first (it did, on a fast machine), which proves nothing either way.
-    proc = _start_reproduce(store, "ray", sleep_per_step=0.05)
+    # Runs of about 5 s (100 steps), stopped about 1 s in: a cancel that did not interrupt its
+    # task lets both runs complete within the driver's 5-s grace, and the test fails. With SIGINT
+    # ignored by the driver, as under a script's `&`, its Ray workers inherited that and
+    # ray.cancel could not interrupt them (a full pytest run started that way failed here).
+    proc = _start_reproduce(store, "ray", sleep_per_step=0.05, ignore_sigint=ignore_sigint)
     running = {r for r, s in _states(store).items() if s == "running"}
-    cluster = _tree(proc.pid)  # raylet, GCS, the task workers (in sessions of their own)
+    cluster = _tree(proc.pid)  # raylet, GCS, the task workers (in process groups of their own)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err, (proc.returncode, err[-3000:])

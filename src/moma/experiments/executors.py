@@ -281,7 +281,7 @@ class RayExecutor:
             _mark_interrupted(store, refs.values())  # (none left unless interrupted)
 
     def _wait_all(self, ray, jobs, refs, store, on_outcome) -> None:
-        task = ray.remote(execute_job).options(num_cpus=self.cpus_per_run, max_retries=self.retries)
+        task = ray.remote(_ray_job).options(num_cpus=self.cpus_per_run, max_retries=self.retries)
         refs.update({task.remote(job): job for job in jobs})
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1)
@@ -291,6 +291,21 @@ class RayExecutor:
                     on_outcome(ray.get(ref))
                 except Exception as err:  # the task died more often than it may be retried
                     on_outcome(record_lost(store, job, f"ray task failed: {type(err).__name__}: {err}"))
+
+
+def _ray_job(job: dict) -> Outcome:
+    """``execute_job`` in a Ray task, where ``ray.cancel`` can interrupt it.
+
+    ``ray.cancel`` interrupts a running task as Ctrl-C would (a KeyboardInterrupt, on which the
+    run records itself interrupted), which Python delivers only while SIGINT has a handler. A
+    worker inherits the driver's ignored signals, and a driver started in the background of a
+    script (``moma reproduce ... &``, where the shell ignores SIGINT) would leave its runs training
+    on through the cancel. The worker is in a process group of its own, so a terminal's Ctrl-C
+    (sent to the foreground group) does not reach it.
+    """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    return execute_job(job)
 
 
 @contextlib.contextmanager
