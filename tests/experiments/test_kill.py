@@ -143,8 +143,9 @@ def test_sigterm_stops_a_command_as_an_interrupt_and_the_rerun_resumes(tmp_path)
 _REPRODUCE = textwrap.dedent(
     """
     import dataclasses, signal, sys
-    if sys.argv[4] == "1":  # as a script's `moma reproduce ... &` starts it: the shell ignores SIGINT
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # "1": as a script's `moma reproduce ... &` starts it (the shell ignores SIGINT); "0": as a
+    # terminal does, whatever the pytest process inherited
+    signal.signal(signal.SIGINT, signal.SIG_IGN if sys.argv[4] == "1" else signal.default_int_handler)
     from moma import cli
     from moma.experiments.registry import get_figure, register_figure
     toy = get_figure("toy")
