@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 
 import pytest
 
-from moma.logging import MetricsLogger, read_metrics
+from moma.logging import STOPPING_CLOSE_S, MetricsLogger, read_metrics
+
+from .experiments.helpers import stall_tensorboard
 
 
 def _csv(path):
@@ -104,3 +107,17 @@ def test_an_sb3_learner_logs_into_the_same_stream(tmp_path):
     assert {k: v for k, v in rows[1].items() if k not in ("step", "time")} == {
         "rollout/ep_rew_mean": 7.5, "train/n_updates": 4.0, "time/fps": 120.0, "train/custom": 2.0,
     }
+
+
+def test_a_stopping_run_closes_its_logger_promptly_even_when_tensorboard_stalls(tmp_path, caplog):
+    logger = MetricsLogger(tmp_path)
+    logger.log(1, {"pi_loss": 0.5})
+    stall_tensorboard(logger)
+    logger.log(2, {"pi_loss": 0.25})
+    t0 = time.monotonic()
+    with caplog.at_level("WARNING", logger="moma.logging"):
+        logger.close(timeout=STOPPING_CLOSE_S)
+    assert time.monotonic() - t0 < STOPPING_CLOSE_S + 1.0  # not the writer's 30 s
+    assert "did not close within" in caplog.text
+    assert [r["step"] for r in read_metrics(tmp_path)] == [1, 2]  # the files have every row
+    assert logger._jsonl.closed and logger._csv.closed

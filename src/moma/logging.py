@@ -21,13 +21,21 @@ off. ``state()`` gives the row counts to keep with a checkpoint; a logger reopen
 checkpoint, which the resumed run will log again) and tells TensorBoard to purge the later steps.
 The ``time`` column (seconds since the run started) goes on from the checkpoint's time, so a
 resumed run's rows keep increasing and the time spent stopped is not counted.
+
+A run that is stopping (Ctrl-C, SIGTERM) closes its logger with ``close(timeout=STOPPING_CLOSE_S)``:
+the interrupt may have been raised inside TensorBoard's writer queue, whose thread can then sleep
+until its next flush (up to ``flush_secs``, 30 s) before it sees the close; the CSV and JSON lines
+are closed at once, and a TensorBoard writer that does not close in time is left to die with the
+process (its file then ends at its last flush, at latest the run's last checkpoint).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Any, Mapping
@@ -40,6 +48,10 @@ PREFIXES = ("train", "eval", "rollout", "time")
 METRICS_JSONL = "metrics.jsonl"
 METRICS_CSV = "metrics.csv"
 _CSV_HEADER = "step,time,key,value\n"
+#: Seconds a stopping run waits for TensorBoard's writer to close (``MetricsLogger.close``).
+STOPPING_CLOSE_S = 1.0
+
+_log = logging.getLogger(__name__)
 
 
 class MetricsLogger:
@@ -137,20 +149,36 @@ class MetricsLogger:
         }
 
     def flush(self) -> None:
+        self._flush_files()
+        if self._tb is not None:
+            self._tb.flush()
+
+    def _flush_files(self) -> None:
         for handle in (self._jsonl, self._csv):
             if not handle.closed:
                 handle.flush()
                 os.fsync(handle.fileno())
-        if self._tb is not None:
-            self._tb.flush()
 
-    def close(self) -> None:
-        self.flush()
+    def close(self, timeout: float | None = None) -> None:
+        """Flush and close the files. ``timeout``: seconds to wait for TensorBoard's writer to
+        close (None: as long as it takes); one still busy then is left behind with a warning."""
+        self._flush_files()
         self._jsonl.close()
         self._csv.close()
-        if self._tb is not None:
-            self._tb.close()
-            self._tb = None
+        tb, self._tb = self._tb, None
+        if tb is None:
+            return
+        if timeout is None:
+            tb.close()
+            return
+        # In a thread of its own (a daemon: it dies with the process), since its flush can wait
+        # on a queue that an interrupt left without a wake-up.
+        closer = threading.Thread(target=tb.close, name="moma-close-tensorboard", daemon=True)
+        closer.start()
+        closer.join(timeout)
+        if closer.is_alive():
+            _log.warning("TensorBoard's writer in %s did not close within %.1f s; left behind (metrics.jsonl "
+                         "and metrics.csv hold every row)", self.run_dir, timeout)
 
     def __enter__(self) -> "MetricsLogger":
         return self

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 from moma.experiments import RunSpec, Store
@@ -25,3 +26,12 @@ def results(store_dir) -> dict[str, tuple]:
 
 def status(store_dir, run_id) -> dict:
     return json.loads((Path(store_dir) / "runs" / run_id / "status.json").read_text())
+
+
+def stall_tensorboard(logger) -> None:
+    """What an interrupt raised inside TensorBoard's writer queue can do (seen in a pool worker
+    stopped by SIGTERM): the writer thread sleeps in its queue until its next flush, 30 s away,
+    and a close that it would have seen at once waits for it. Call after a first ``log``."""
+    time.sleep(0.2)  # the writer thread has written and flushed the first rows, and sleeps
+    queue = logger._tb.file_writer.event_writer._async_writer._byte_queue
+    queue.not_empty.notify = lambda n=1: None

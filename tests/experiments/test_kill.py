@@ -16,11 +16,13 @@ import pytest
 from rich.console import Console
 
 from moma.experiments import RunSpec, Store, run_sweep
+from moma.experiments.executors import STOP_GRACE_S
+from moma.experiments.jobs import execute_job, make_job
 from moma.experiments.store import pid_alive
 from moma.experiments.toy import count_starts
-from moma.logging import read_metrics
+from moma.logging import MetricsLogger, read_metrics
 
-from .helpers import results, toy_spec
+from .helpers import results, stall_tensorboard, toy_spec
 
 SLOW = {"sleep_per_step": 0.012}  # 60 steps: about 0.8 s a run
 SEEDS = range(6)
@@ -306,3 +308,26 @@ def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path, ignore_sigint
     for pid in alive:
         os.kill(pid, signal.SIGKILL)
     assert alive == []
+
+
+# -- a stop that TensorBoard's writer cannot hold up ----------------------------------------
+def test_a_run_stopped_mid_run_stops_within_the_grace_even_when_tensorboard_stalls(tmp_path, monkeypatch):
+    # execute_job, stopped by a KeyboardInterrupt (a pool worker's SIGTERM, ray.cancel) with its
+    # TensorBoard writer stalled: it records the run interrupted and returns in about a second,
+    # well within the driver's grace before it SIGKILLs the worker.
+    def stop_after_a_stall(self, step, metrics, prefix="train", _log=MetricsLogger.log):
+        _log(self, step, metrics, prefix)
+        if step == 20:
+            stall_tensorboard(self)
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(MetricsLogger, "log", stop_after_a_stall)
+    store = Store(tmp_path / "store")
+    spec = toy_spec(seed=0)
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        execute_job(make_job(spec, store, capture=False))
+    assert time.monotonic() - t0 < STOP_GRACE_S / 2
+    st = store.status(spec.run_id)
+    assert (st["state"], st["note"]) == ("pending", "interrupted")
+    assert count_starts(store.run_dir(spec.run_id)) == 1

@@ -20,7 +20,7 @@ from moma.experiments.registry import resolve_target, trainer_target
 from moma.experiments.spec import RunSpec
 from moma.experiments.store import Store
 from moma.io import atomic_write_json
-from moma.logging import MetricsLogger, truncate_lines
+from moma.logging import STOPPING_CLOSE_S, MetricsLogger, truncate_lines
 
 
 def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, capture: bool = True,
@@ -122,6 +122,10 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
     except BaseException:  # KeyboardInterrupt, SystemExit: leave it to resume next time
         log.warning("interrupted")
         store.update_status(run_id, state="pending", note="interrupted")
+        if logger is not None:  # promptly: the driver kills a worker that takes long to stop
+            with contextlib.suppress(Exception):
+                logger.close(timeout=STOPPING_CLOSE_S)
+            logger = None
         raise
     finally:
         if logger is not None:

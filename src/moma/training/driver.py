@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from moma.errors import ConfigError
+from moma.logging import STOPPING_CLOSE_S
 from moma.training.learner import Callback, CallbackList, Learner
 from moma.training.run import RunFolder
 
@@ -176,6 +177,7 @@ def train(
         learner.logger = folder.logger
     # default: a bar on a terminal, unless the config says no (the offline Configs' ``progress``)
     show = (sys.stdout.isatty() and getattr(learner.config, "progress", True)) if progress is None else progress
+    stopping = False
     try:
         remaining = schedule.total - learner.step
         if remaining > 0:
@@ -189,10 +191,13 @@ def train(
         last = driver.evals[-1]
         metrics = {**learner.final_metrics(), "final_return": float(last["mean"]), "final_return_se": float(last["se"]),
                    "best_return": float(max(e["mean"] for e in driver.evals)), "steps": float(learner.step)}
+    except (KeyboardInterrupt, SystemExit):  # Ctrl-C, SIGTERM: stop without waiting long on TensorBoard
+        stopping = True
+        raise
     finally:
         learner.logger = None
         if owned:
-            folder.logger.close()
+            folder.logger.close(timeout=STOPPING_CLOSE_S if stopping else None)
     if owned:
         folder.checkpoint_path.unlink(missing_ok=True)
     return TrainResult(learner, driver.evals, metrics, None if folder is None else folder.run_dir)
