@@ -10,13 +10,14 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import pytest
 from rich.console import Console
 
 from moma.experiments import RunSpec, Store, run_sweep
-from moma.experiments.executors import STOP_GRACE_S
+from moma.experiments.executors import STOP_GRACE_S, _ray_job
 from moma.experiments.jobs import execute_job, make_job
 from moma.experiments.store import pid_alive
 from moma.experiments.toy import count_starts
@@ -309,6 +310,27 @@ def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path, ignore_sigint
         os.kill(pid, signal.SIGKILL)
     assert alive == []
 
+
+
+def test_a_ray_task_stops_its_run_on_the_drivers_stop_file(tmp_path):
+    # _ray_job itself, in this (main) thread: the stop file written 0.3 s into a 1.2-s run
+    # interrupts the run, which records itself interrupted, and the task returns (no ray.cancel);
+    # a task that starts after the stop returns without running.
+    store = Store(tmp_path / "store")
+    spec = toy_spec(seed=0, sleep_per_step=0.02)
+    stop_file = tmp_path / "store" / ".stop-test"
+    job = {**make_job(spec, store, capture=False), "stop_file": str(stop_file)}
+    threading.Timer(0.3, stop_file.touch).start()
+    t0 = time.monotonic()
+    outcome = _ray_job(job)
+    assert outcome == {"run_id": spec.run_id, "state": "interrupted"} and time.monotonic() - t0 < 1.0
+    st = store.status(spec.run_id)
+    assert (st["state"], st["note"]) == ("pending", "interrupted")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    later = toy_spec(seed=1)
+    assert _ray_job({**make_job(later, store), "stop_file": str(stop_file)})["state"] == "stopped"
+    assert store.status(later.run_id) is None
+    time.sleep(0.2)  # the watch thread is done: nothing interrupts this process afterwards
 
 # -- a stop that TensorBoard's writer cannot hold up ----------------------------------------
 def test_a_run_stopped_mid_run_stops_within_the_grace_even_when_tensorboard_stalls(tmp_path, monkeypatch):

@@ -12,6 +12,7 @@ Pool workers also stop when the driver dies without a word (SIGKILL, a crash).
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import ctypes
 import logging
@@ -21,6 +22,7 @@ import signal
 import sys
 import threading
 import time
+import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable
@@ -238,7 +240,9 @@ class RayExecutor:
 
     Each run is a task asking for ``cpus_per_run`` CPUs; a task whose worker dies is retried
     ``retries`` times by Ray. The tasks write the store directly, so on a cluster of several
-    machines the store must be on a filesystem every node mounts at the same path.
+    machines the store must be on a filesystem every node mounts at the same path. Stopping the
+    driver stops the tasks through a file in the store (``_ray_job``); one still running after
+    ``STOP_GRACE_S`` is force-cancelled.
     """
 
     name = "ray"
@@ -269,15 +273,18 @@ class RayExecutor:
                 signal.signal(signal.SIGTERM, previous)
             started_here = True
         refs: dict = {}
+        # Written by the driver to stop this sweep's tasks (see _ray_job); one name per sweep.
+        stop_file = store.root / f".stop-{uuid.uuid4().hex}"
         try:
             with _ray_keeps_sigterm():
-                self._wait_all(ray, jobs, refs, store, on_outcome)
+                self._wait_all(ray, [{**job, "stop_file": str(stop_file)} for job in jobs], refs, store, on_outcome)
         except BaseException:  # Ctrl-C, SIGTERM
-            _stop_ray_tasks(ray, list(refs))
+            _stop_ray_tasks(ray, list(refs), stop_file)
             raise
         finally:
             if started_here:
                 ray.shutdown()
+            stop_file.unlink(missing_ok=True)
             _mark_interrupted(store, refs.values())  # (none left unless interrupted)
 
     def _wait_all(self, ray, jobs, refs, store, on_outcome) -> None:
@@ -294,18 +301,53 @@ class RayExecutor:
 
 
 def _ray_job(job: dict) -> Outcome:
-    """``execute_job`` in a Ray task, where ``ray.cancel`` can interrupt it.
+    """``execute_job`` in a Ray task, stopped by the driver's stop file.
 
-    ``ray.cancel`` interrupts a running task as Ctrl-C would (a KeyboardInterrupt, on which the
-    run records itself interrupted), which Python delivers only while SIGINT has a handler. A
-    worker inherits the driver's ignored signals, and a driver started in the background of a
-    script (``moma reproduce ... &``, where the shell ignores SIGINT) would leave its runs training
-    on through the cancel. The worker is in a process group of its own, so a terminal's Ctrl-C
-    (sent to the foreground group) does not reach it.
+    The driver stops its tasks by writing ``job["stop_file"]`` (in the store, which every node
+    mounts): a thread of the task checks for it every ``_WATCH_EVERY_S`` / 4 seconds and then
+    interrupts the task as Ctrl-C would (a KeyboardInterrupt, on which the run records itself
+    interrupted), and the task returns. ``ray.cancel`` would do the same, but a cancel that meets
+    the task's own reply crashes the driver's Ray core worker ("Check failed: it !=
+    submissible_tasks_.end() Tried to complete task that was not pending", Ray 2.61: 1 stop in
+    about 20 here); the driver force-cancels only a task that has not stopped within its grace.
+
+    The interrupt reaches Python only while SIGINT has a handler, and a worker inherits the
+    driver's ignored signals (a driver started in the background of a script, ``moma reproduce
+    ... &``, where the shell ignores SIGINT): the task restores Python's. The worker is in a
+    process group of its own, so a terminal's Ctrl-C (sent to the foreground group) does not
+    reach it.
     """
-    if threading.current_thread() is threading.main_thread():
+    stop_file = job.get("stop_file")
+    if stop_file and os.path.exists(stop_file):  # queued when the sweep was stopped
+        return {"run_id": job["run_id"], "state": "stopped"}
+    main = threading.current_thread() is threading.main_thread()
+    if main:
         signal.signal(signal.SIGINT, signal.default_int_handler)
-    return execute_job(job)
+    if not (main and stop_file):  # nothing to interrupt it with: the driver's grace, then a kill
+        return execute_job(job)
+    running = threading.Event()
+    running.set()
+    lock = threading.Lock()
+
+    def watch() -> None:
+        while running.is_set():
+            if os.path.exists(stop_file):
+                with lock:
+                    if running.is_set():
+                        _thread.interrupt_main()
+                return
+            time.sleep(_WATCH_EVERY_S / 4)
+
+    threading.Thread(target=watch, name="moma-watch-stop-file", daemon=True).start()
+    try:
+        return execute_job(job)
+    except KeyboardInterrupt:
+        if os.path.exists(stop_file):  # the driver's stop: the run has recorded itself interrupted
+            return {"run_id": job["run_id"], "state": "interrupted"}
+        raise
+    finally:
+        with lock:
+            running.clear()
 
 
 @contextlib.contextmanager
@@ -334,15 +376,16 @@ def _ray_keeps_sigterm():
         signal.signal(signal.SIGTERM, handler)
 
 
-def _stop_ray_tasks(ray, refs: list, grace: float = STOP_GRACE_S) -> None:
-    """Cancel the tasks: a running one gets a KeyboardInterrupt (its run marks itself
-    interrupted); those still running after ``grace`` seconds are killed."""
-    for ref in refs:
-        with contextlib.suppress(Exception):
-            ray.cancel(ref, force=False)
+def _stop_ray_tasks(ray, refs: list, stop_file, grace: float = STOP_GRACE_S) -> None:
+    """Stop the tasks: write the stop file, on which each running task interrupts its run (which
+    records itself interrupted) and each queued one returns at once; force-cancel (kill) those
+    still running after ``grace`` seconds."""
+    with contextlib.suppress(OSError):
+        stop_file.touch()
+    not_ready = refs
     with contextlib.suppress(Exception):
-        ray.wait(refs, num_returns=len(refs), timeout=grace)
-    for ref in refs:
+        _, not_ready = ray.wait(refs, num_returns=len(refs), timeout=grace)
+    for ref in not_ready:
         with contextlib.suppress(Exception):
             ray.cancel(ref, force=True)
 
