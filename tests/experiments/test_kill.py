@@ -291,17 +291,18 @@ def _tree(pid: int) -> set[int]:
 def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path, ignore_sigint):
     pytest.importorskip("ray")
     store = Store(tmp_path / "store")
-    # Runs of about 5 s (100 steps), stopped about 1 s in: a cancel that did not interrupt its
+    # Runs of about 5 s (100 steps), stopped about 1 s in: a stop that did not interrupt its
     # task lets both runs complete within the driver's 5-s grace, and the test fails. With SIGINT
-    # ignored by the driver, as under a script's `&`, its Ray workers inherited that and
-    # ray.cancel could not interrupt them (a full pytest run started that way failed here).
+    # ignored by the driver, as under a script's `&`, its Ray workers inherited that and could
+    # not be interrupted (a full pytest run started that way failed here). The driver stops its
+    # tasks through a stop file, not ray.cancel, which crashed it now and then (exit 1).
     proc = _start_reproduce(store, "ray", sleep_per_step=0.05, ignore_sigint=ignore_sigint)
     running = {r for r, s in _states(store).items() if s == "running"}
     cluster = _tree(proc.pid)  # raylet, GCS, the task workers (in process groups of their own)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err, (proc.returncode, err[-3000:])
-    ends = _ends(store, running)  # the cancelled tasks recorded their runs as interrupted (or completed first)
+    ends = _ends(store, running)  # the stopped tasks recorded their runs as interrupted (or completed first)
     assert "interrupted" in ends.values() and set(ends.values()) <= {"interrupted", "complete"}, ends
     deadline = time.time() + 10
     while (alive := [p for p in cluster if pid_alive(p)]) and time.time() < deadline:
