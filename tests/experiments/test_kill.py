@@ -335,7 +335,7 @@ def test_a_ray_task_stops_its_run_on_the_drivers_stop_file(tmp_path):
 
 # -- a stop that TensorBoard's writer cannot hold up ----------------------------------------
 def test_a_run_stopped_mid_run_stops_within_the_grace_even_when_tensorboard_stalls(tmp_path, monkeypatch):
-    # execute_job, stopped by a KeyboardInterrupt (a pool worker's SIGTERM, ray.cancel) with its
+    # execute_job, stopped by a KeyboardInterrupt (a pool worker's SIGTERM, a Ray task's stop) with its
     # TensorBoard writer stalled: it records the run interrupted and returns in about a second,
     # well within the driver's grace before it SIGKILLs the worker.
     def stop_after_a_stall(self, step, metrics, prefix="train", _log=MetricsLogger.log):
