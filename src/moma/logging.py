@@ -26,7 +26,7 @@ A run that is stopping (Ctrl-C, SIGTERM) closes its logger with ``close(timeout=
 the interrupt may have been raised inside TensorBoard's writer queue, whose thread can then sleep
 until its next flush (up to ``flush_secs``, 30 s) before it sees the close; the CSV and JSON lines
 are closed at once, and a TensorBoard writer that does not close in time is left to die with the
-process (its file then ends at its last flush, at latest the run's last checkpoint).
+process (its file then ends at its last flush, which is no earlier than the run's last checkpoint).
 """
 
 from __future__ import annotations

@@ -334,6 +334,9 @@ def _ray_job(job: dict) -> Outcome:
             if os.path.exists(stop_file):
                 with lock:
                     if running.is_set():
+                        # Not a real SIGINT (signal.pthread_kill): a Ray worker's main thread
+                        # blocks it, and the runs trained on; this is raised at the main thread's
+                        # next bytecode, once a blocking call there returns.
                         _thread.interrupt_main()
                 return
             time.sleep(_WATCH_EVERY_S / 4)
