@@ -312,7 +312,6 @@ def test_sigterm_to_a_ray_driver_stops_its_local_cluster(tmp_path, ignore_sigint
     assert alive == []
 
 
-
 def test_a_ray_task_stops_its_run_on_the_drivers_stop_file(tmp_path):
     # _ray_job itself, in this (main) thread: the stop file written 0.3 s into a 1.2-s run
     # interrupts the run, which records itself interrupted, and the task returns (no ray.cancel);
@@ -333,7 +332,10 @@ def test_a_ray_task_stops_its_run_on_the_drivers_stop_file(tmp_path):
     assert store.status(later.run_id) is None
     time.sleep(0.2)  # the watch thread is done: nothing interrupts this process afterwards
 
+
 # -- a stop that TensorBoard's writer cannot hold up ----------------------------------------
+
+
 def test_a_run_stopped_mid_run_stops_within_the_grace_even_when_tensorboard_stalls(tmp_path, monkeypatch):
     # execute_job, stopped by a KeyboardInterrupt (a pool worker's SIGTERM, a Ray task's stop) with its
     # TensorBoard writer stalled: it records the run interrupted and returns in about a second,

@@ -68,6 +68,7 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
     starts = int(status.get("starts", 0)) + 1
     t0 = time.time()
     logger = None
+    stopping = False
     try:
         from moma.experiments.context import RunContext, load_checkpoint_file
 
@@ -122,15 +123,12 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
     except BaseException:  # KeyboardInterrupt, SystemExit: leave it to resume next time
         log.warning("interrupted")
         store.update_status(run_id, state="pending", note="interrupted")
-        if logger is not None:  # promptly: the driver kills a worker that takes long to stop
-            with contextlib.suppress(Exception):
-                logger.close(timeout=STOPPING_CLOSE_S)
-            logger = None
+        stopping = True
         raise
     finally:
-        if logger is not None:
+        if logger is not None:  # a stopping run promptly: the driver kills a worker slow to stop
             with contextlib.suppress(Exception):
-                logger.close()
+                logger.close(timeout=STOPPING_CLOSE_S if stopping else None)
         for handler in list(log.handlers):
             handler.close()
             log.removeHandler(handler)
