@@ -31,6 +31,8 @@ _EXPORTS = {
     "get_learner": "moma.algorithms",
     # training
     "train": "moma.training", "Learner": "moma.training", "Callback": "moma.training", "TrainResult": "moma.training",
+    "MetricsWriter": "moma.training", "JSONLinesWriter": "moma.training", "TensorBoardWriter": "moma.training",
+    "WandbWriter": "moma.training",
     # data, experts, evaluation, policies
     "Dataset": "moma.data", "load_demos": "moma.data", "save_demos": "moma.data",
     "collect_demos": "moma.experts", "load_expert": "moma.experts", "train_expert": "moma.experts.train",
@@ -53,7 +55,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from moma.experts import collect_demos, load_expert
     from moma.experts.train import train_expert
     from moma.policies import load_policy
-    from moma.training import Callback, Learner, TrainResult, train
+    from moma.training import (Callback, JSONLinesWriter, Learner, MetricsWriter, TensorBoardWriter, TrainResult,
+                               WandbWriter, train)
 
 
 def load_learner(path):

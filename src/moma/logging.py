@@ -1,7 +1,9 @@
 """One metrics stream per run: TensorBoard, CSV and JSON lines in the run's folder.
 
-Every algorithm logs through a ``MetricsLogger``: ``log(step, {"pi_loss": 0.3})`` writes
-``train/pi_loss`` at ``step`` to
+A learner's metrics go out through its points (``moma.training.learner``); the writer callbacks of
+``moma.training.writers`` pass them to a ``MetricsLogger``, and ``moma.train`` writes a run
+folder's metrics with the same writer. ``log(step, {"pi_loss": 0.3})`` writes ``train/pi_loss`` at
+``step`` to
 
 - ``metrics.jsonl``: one JSON object per call, ``{"step": 10, "time": 1.2, "train/pi_loss": 0.3}``;
 - ``metrics.csv``: the same values in long form, one ``step,time,key,value`` row per value, so that
@@ -10,8 +12,9 @@ Every algorithm logs through a ``MetricsLogger``: ``log(step, {"pi_loss": 0.3})`
 - TensorBoard event files written straight into the run's folder, so that
   ``tensorboard --logdir STORE`` shows every run of a sweep under its run id.
 
-Keys carry one of the fixed prefixes in ``PREFIXES``; a key without a prefix gets the ``prefix``
-argument of ``log`` (``"train"`` unless told). An inner Stable-Baselines3 learner shares the same
+Either part can be left out (``files=False``: TensorBoard only; ``tensorboard=False``: the two
+tables only). Keys carry one of the fixed prefixes in ``PREFIXES``; a key without a prefix gets the
+``prefix`` argument of ``log`` (``"train"`` unless told; ``full_keys``). An inner Stable-Baselines3 learner shares the same
 stream through ``sb3_logger()`` (its ``rollout/`` and ``time/`` keys land beside ours).
 
 Crash safety: each call appends whole lines and flushes them; ``flush()`` also fsyncs. A process
@@ -59,7 +62,8 @@ class MetricsLogger:
 
     ``resume``: a ``state()`` saved with a checkpoint; the files are cut back to it. Without it the
     logger starts fresh when ``fresh`` is true (the runner's choice for a run with no checkpoint)
-    and otherwise appends to what is there.
+    and otherwise appends to what is there. ``files`` / ``tensorboard``: write the JSON lines and
+    CSV tables / TensorBoard's event files (a fresh start removes only what it writes).
     """
 
     def __init__(
@@ -69,7 +73,10 @@ class MetricsLogger:
         resume: Mapping[str, int] | None = None,
         fresh: bool = False,
         tensorboard: bool = True,
+        files: bool = True,
     ):
+        if not files and not tensorboard:
+            raise ValueError("a MetricsLogger writes the tables (files=True), TensorBoard (tensorboard=True) or both")
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         jsonl, csv = self.run_dir / METRICS_JSONL, self.run_dir / METRICS_CSV
@@ -81,23 +88,29 @@ class MetricsLogger:
             # Checkpoints written before the state kept the time: the last row's.
             elapsed = float(resume["time"]) if "time" in resume else _last_time(jsonl)
         elif fresh:
-            for path in (jsonl, csv):
-                path.unlink(missing_ok=True)
-            for old in self.run_dir.glob("events.out.tfevents.*"):
-                old.unlink()
+            if files:
+                for path in (jsonl, csv):
+                    path.unlink(missing_ok=True)
+            if tensorboard:
+                for old in self.run_dir.glob("events.out.tfevents.*"):
+                    old.unlink()
             self._jsonl_rows, self._csv_rows, self.last_step = 0, 0, -1
-        else:  # append: only drop a partial last line
+        elif files:  # append: only drop a partial last line
             self._jsonl_rows = truncate_lines(jsonl, None)
             self._csv_rows = max(truncate_lines(csv, None) - 1, 0)
             self.last_step = _last_step(jsonl)
             elapsed = _last_time(jsonl)
+        else:  # TensorBoard alone appends a new event file
+            self._jsonl_rows, self._csv_rows, self.last_step = 0, 0, -1
         self._t0 = time.time() - elapsed
-        self._jsonl = open(jsonl, "a", encoding="utf-8")
-        new_csv = not csv.exists() or csv.stat().st_size == 0
-        self._csv = open(csv, "a", encoding="utf-8")
-        if new_csv:
-            self._csv.write(_CSV_HEADER)
-            self._csv.flush()
+        self._jsonl = self._csv = None
+        if files:
+            self._jsonl = open(jsonl, "a", encoding="utf-8")
+            new_csv = not csv.exists() or csv.stat().st_size == 0
+            self._csv = open(csv, "a", encoding="utf-8")
+            if new_csv:
+                self._csv.write(_CSV_HEADER)
+                self._csv.flush()
         self._tb = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
@@ -109,28 +122,21 @@ class MetricsLogger:
 
     def log(self, step: int, metrics: Mapping[str, float], prefix: str = "train") -> None:
         """Record ``metrics`` at ``step``. Bare keys get ``prefix/``; values must be numbers."""
-        if prefix not in PREFIXES:
-            raise ValueError(f"prefix {prefix!r} is not one of {PREFIXES}")
         step = int(step)
-        row: dict[str, Any] = {"step": step, "time": round(time.time() - self._t0, 3)}
-        for key, value in metrics.items():
-            full = key if "/" in key else f"{prefix}/{key}"
-            head = full.split("/", 1)[0]
-            if head not in PREFIXES:
-                raise ValueError(f"metric {key!r}: prefix {head!r} is not one of {PREFIXES}")
-            row[full] = float(value)
+        row: dict[str, Any] = {"step": step, "time": round(time.time() - self._t0, 3), **full_keys(metrics, prefix)}
         if len(row) == 2:
             return
-        # JSON has no NaN/inf: write them as null in JSON lines, as text in the CSV.
-        self._jsonl.write(
-            json.dumps({k: (v if _finite(v) else None) for k, v in row.items()}) + "\n"
-        )
-        self._jsonl.flush()
-        lines = [f"{step},{row['time']},{k},{v!r}\n" for k, v in row.items() if "/" in k]
-        self._csv.write("".join(lines))
-        self._csv.flush()
-        self._jsonl_rows += 1
-        self._csv_rows += len(lines)
+        if self._jsonl is not None:
+            # JSON has no NaN/inf: write them as null in JSON lines, as text in the CSV.
+            self._jsonl.write(
+                json.dumps({k: (v if _finite(v) else None) for k, v in row.items()}) + "\n"
+            )
+            self._jsonl.flush()
+            lines = [f"{step},{row['time']},{k},{v!r}\n" for k, v in row.items() if "/" in k]
+            self._csv.write("".join(lines))
+            self._csv.flush()
+            self._jsonl_rows += 1
+            self._csv_rows += len(lines)
         self.last_step = max(self.last_step, step)
         if self._tb is not None:
             for key, value in row.items():
@@ -155,7 +161,7 @@ class MetricsLogger:
 
     def _flush_files(self) -> None:
         for handle in (self._jsonl, self._csv):
-            if not handle.closed:
+            if handle is not None and not handle.closed:
                 handle.flush()
                 os.fsync(handle.fileno())
 
@@ -163,8 +169,9 @@ class MetricsLogger:
         """Flush and close the files. ``timeout``: seconds to wait for TensorBoard's writer to
         close (None: as long as it takes); one still busy then is left behind with a warning."""
         self._flush_files()
-        self._jsonl.close()
-        self._csv.close()
+        for handle in (self._jsonl, self._csv):
+            if handle is not None:
+                handle.close()
         tb, self._tb = self._tb, None
         if tb is None:
             return
@@ -212,6 +219,20 @@ class MetricsLogger:
                 outer.flush()
 
         return Logger(folder=str(self.run_dir), output_formats=[_Forward()])
+
+
+def full_keys(metrics: Mapping[str, float], prefix: str = "train") -> dict[str, float]:
+    """``metrics`` with every key under one of ``PREFIXES`` (a bare key gets ``prefix/``), as floats."""
+    if prefix not in PREFIXES:
+        raise ValueError(f"prefix {prefix!r} is not one of {PREFIXES}")
+    out = {}
+    for key, value in metrics.items():
+        full = key if "/" in key else f"{prefix}/{key}"
+        head = full.split("/", 1)[0]
+        if head not in PREFIXES:
+            raise ValueError(f"metric {key!r}: prefix {head!r} is not one of {PREFIXES}")
+        out[full] = float(value)
+    return out
 
 
 def read_metrics(run_dir: str | os.PathLike) -> list[dict[str, Any]]:

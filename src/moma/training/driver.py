@@ -3,8 +3,9 @@
 ``train(learner, steps, run_dir)`` runs ``learner.learn`` with a callback that, at the learner's
 points (``moma.training.learner``),
 
-- logs the learner's metrics under ``train/`` (``moma.logging.MetricsLogger``: CSV, JSON lines,
-  TensorBoard);
+- writes the learner's metrics under ``train/`` with a ``moma.training.writers.MetricsWriter`` on
+  the run folder's ``MetricsLogger`` (CSV, JSON lines, TensorBoard), the callback a plain
+  ``learn`` can be given too: the driver only subscribes to the learner's points;
 - evaluates the policy every ``eval_every`` steps on ``eval_episodes`` seeded episodes (episode k
   of a run of seed s is seeded ``eval_seed + s + k`` in every family) and records ``eval/return``;
 - checkpoints every ``checkpoint_every`` steps, atomically, loadable without unpickling;
@@ -27,6 +28,7 @@ from moma.errors import ConfigError
 from moma.logging import STOPPING_CLOSE_S
 from moma.training.learner import Callback, CallbackList, Learner
 from moma.training.run import RunFolder
+from moma.training.writers import MetricsWriter
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,8 +92,6 @@ class _Driver(Callback):
 
     def on_point(self, learner: Learner, step: int, metrics: dict[str, float]) -> bool:
         s = self.s
-        if metrics and self.folder is not None:
-            self.folder.logger.log(step, metrics)
         if s.eval_every and step >= self.next_eval and step < s.total and not learner.stopped:
             self.evaluate(learner, self.next_eval if s.nominal else step)
             self.next_eval += s.eval_every
@@ -104,8 +104,9 @@ class _Driver(Callback):
         from moma.evaluation import evaluate
         from moma.training.run import eval_point
 
-        result = evaluate(learner.evaluation_policy(), learner.env_id, n_episodes=self.s.eval_episodes,
-                          seed=self.s.eval_seed + learner.seed)
+        with learner.own_randomness():  # the last evaluation comes after learn()
+            result = evaluate(learner.evaluation_policy(), learner.env_id, n_episodes=self.s.eval_episodes,
+                              seed=self.s.eval_seed + learner.seed)
         elapsed = time.time() - self.t0
         extra = {}
         if self.s.nominal:
@@ -173,15 +174,14 @@ def train(
         learner.after_resume()
         if verbose:
             print(f"[{learner.name}] resumed at {learner.unit} {learner.step}", flush=True)
-    if folder is not None:
-        learner.logger = folder.logger
     # default: a bar on a terminal, unless the config says no (the offline Configs' ``progress``)
     show = (sys.stdout.isatty() and getattr(learner.config, "progress", True)) if progress is None else progress
     stopping = False
     try:
         remaining = schedule.total - learner.step
         if remaining > 0:
-            learner.learn(remaining, CallbackList([driver, *callbacks]), progress=show)
+            writer = [MetricsWriter(folder.logger)] if folder is not None else []  # before the driver's eval/ rows
+            learner.learn(remaining, CallbackList([*writer, driver, *callbacks]), progress=show)
         if driver.evaluated_at != learner.step or not driver.evals:
             driver.evaluate(learner, schedule.total if schedule.nominal else learner.step)
         policy = learner.policy
@@ -195,7 +195,6 @@ def train(
         stopping = True
         raise
     finally:
-        learner.logger = None
         if owned:
             folder.logger.close(timeout=STOPPING_CLOSE_S if stopping else None)
     if owned:

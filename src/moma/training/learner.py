@@ -13,7 +13,15 @@ A learner's steps are its ``unit``: gradient updates (offline), environment step
 rounds (interactive). While it learns it calls its callbacks at *points*, the places where its
 state can be saved and resumed exactly: the end of a chunk of ``log_every`` updates (offline),
 the start of an SB3 rollout (online), the end of a round (interactive). ``moma.training.train``
-builds evaluation, checkpoints, metrics and progress from these callbacks, the same way for all.
+builds evaluation, checkpoints, metrics and progress from these callbacks, the same way for all:
+the points are the only way a learner's metrics go out, so ``learn(n, callbacks=[...])`` sees the
+rows a ``moma.train`` run writes (``moma.training.writers`` has callbacks that write them).
+
+A learner's randomness is its own: building it seeds Python's, numpy's and torch's global
+generators from its ``seed`` as a run of that seed alone would, and the state they are left in is
+kept by the learner and swapped in around everything it does (``learn``, ``save``, ``state_dict``,
+``load_state_dict``, the driver's hooks), the caller's state being restored after. Building another
+learner, or drawing from the global generators, between construction and ``learn`` changes nothing.
 """
 
 from __future__ import annotations
@@ -22,10 +30,13 @@ import dataclasses
 import importlib
 import io
 import json
+import functools
 import os
+import random
 import tempfile
 import zipfile
-from abc import ABC, abstractmethod
+from abc import ABC, ABCMeta, abstractmethod
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, ClassVar, Iterable, Sequence, TypeVar
 
@@ -90,7 +101,55 @@ def env_id_of(env: Any) -> str:
     raise ConfigError(f"env: expected an environment id or a Gymnasium env made by gymnasium.make, got {type(env).__name__}")
 
 
-class Learner(ABC):
+def global_random_state() -> tuple[Any, Any, Any]:
+    """Python's, numpy's (legacy) and torch's (CPU) global generator states."""
+    import numpy as np
+    import torch
+
+    return random.getstate(), np.random.get_state(), torch.get_rng_state()
+
+
+def set_global_random_state(state: tuple[Any, Any, Any]) -> None:
+    import numpy as np
+    import torch
+
+    random.setstate(state[0])
+    np.random.set_state(state[1])
+    torch.set_rng_state(state[2])
+
+
+class _OwnRandomness(ABCMeta):
+    """Builds a learner on the global generators, then keeps their state as the learner's own
+    and gives the caller's back (the subclass's construction included, which ``__init__`` alone
+    could not wrap)."""
+
+    def __call__(cls, *args: Any, **kwargs: Any) -> Any:
+        caller = global_random_state()
+        try:
+            learner = super().__call__(*args, **kwargs)
+            learner._random_state = global_random_state()
+            learner._random_depth = 0
+        finally:
+            set_global_random_state(caller)
+        return learner
+
+
+#: What runs on the learner's own generator state (each subclass's definitions are wrapped).
+_OWN_RANDOMNESS = ("_learn", "state_dict", "load_state_dict", "prepare_checkpoint", "after_checkpoint", "after_resume",
+                   "on_evaluated")
+
+
+def _on_own_randomness(method):
+    @functools.wraps(method)
+    def wrapped(self, *args, **kwargs):
+        with self.own_randomness():
+            return method(self, *args, **kwargs)
+
+    wrapped._own_randomness = True
+    return wrapped
+
+
+class Learner(ABC, metaclass=_OwnRandomness):
     """An imitation learner: build it, ``learn(n)``, read ``policy``, ``save`` and ``load``.
 
     Subclasses set ``name`` (the CLI's), ``Config`` (a frozen dataclass of the paper's defaults),
@@ -122,9 +181,37 @@ class Learner(ABC):
         self.config, self.seed = config, int(seed)
         self.demos = _as_dataset(demos, self.env_id) if demos is not None else None
         self.expert = expert
-        self.logger = None  # a moma.logging.MetricsLogger, set by moma.training.train
         self.stopped = False  # True once the learner has decided to stop (AdVIL's collapse detector)
         seed_everything(self.seed)
+
+    #: Read by learners that still log outside their points; nothing sets it (metrics go out
+    #: through the points and the callbacks that subscribe to them).
+    logger = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        for name in _OWN_RANDOMNESS:
+            method = cls.__dict__.get(name)
+            if callable(method) and not getattr(method, "_own_randomness", False):
+                setattr(cls, name, _on_own_randomness(method))
+
+    @contextmanager
+    def own_randomness(self):
+        """Run the block on this learner's global generator state (see the module docstring),
+        giving the caller's back after; nested blocks run straight through."""
+        own = self.__dict__.get("_random_state")
+        if own is None or self._random_depth:  # being built, or already inside
+            yield
+            return
+        caller = global_random_state()
+        set_global_random_state(own)
+        self._random_depth += 1
+        try:
+            yield
+        finally:
+            self._random_depth -= 1
+            self._random_state = global_random_state()
+            set_global_random_state(caller)
 
     # -- configuration ----------------------------------------------------------------------------
     @classmethod
@@ -146,12 +233,13 @@ class Learner(ABC):
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise ConfigError(f"{self.name}.learn: n must be a non-negative integer, got {n!r}")
         cbs = callbacks if isinstance(callbacks, CallbackList) else CallbackList([callbacks] if isinstance(callbacks, Callback) else callbacks)
-        cbs.on_start(self)
-        try:
-            if n and not self.stopped:
-                self._learn(n, cbs, progress)
-        finally:
-            cbs.on_end(self)
+        with self.own_randomness():
+            cbs.on_start(self)
+            try:
+                if n and not self.stopped:
+                    self._learn(n, cbs, progress)
+            finally:
+                cbs.on_end(self)
         return self
 
     @abstractmethod
@@ -202,10 +290,13 @@ class Learner(ABC):
         """Write the learner to one zip (atomically): ``learner.json`` (what it is), ``state.pt``
         (``weights_only``-loadable state), ``policy.zip`` (``moma.policies.load_policy``) and, for
         learners built from demonstrations, ``demos.npz`` (moma's format)."""
+        with self.own_randomness():
+            return self._save(Path(path))
+
+    def _save(self, path: Path) -> Path:
         from moma.io import atomic_write_bytes
         from moma.training.state import state_bytes
 
-        path = Path(path)
         meta = {
             "format": LEARNER_FORMAT, "format_version": LEARNER_FORMAT_VERSION,
             "learner": f"{type(self).__module__}:{type(self).__qualname__}", "name": self.name,
