@@ -25,7 +25,7 @@ or ``train(cfg, data, seeds)`` for several seeds stacked in one process.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import torch
 
@@ -38,8 +38,9 @@ NAME = "advil"
 
 
 @dataclass(frozen=True)
-class Config:
-    """AdVIL's hyperparameters; defaults are Table 11 and the released code."""
+class Settings:
+    """AdVIL's hyperparameters; defaults are Table 11 and the released code; the
+    offline loop's fields are ``offline.OfflineConfig``'s."""
 
     steps: int = field(50_000, "gradient steps (C.3: 50k for HalfCheetah, 100k for Ant)")
     batch_size: int = field(1024, "minibatch of expert (s, a) pairs (Table 11)")
@@ -63,19 +64,21 @@ class Config:
     collapse_spikes: int = field(2, "collapse detector: spikes within its window that make a collapse")
     collapse_window: int = field(10, "collapse detector: window, in logged points")
     collapse_warmup: int = field(20, "collapse detector: logged points ignored at the start")
+
+
+@dataclass(frozen=True)
+class Config(O.OfflineConfig, Settings):
+    """AdVIL's Config: its ``Settings``, then the offline loop's fields."""
+
+    NAME: ClassVar[str] = NAME
     log_every: int = field(250, "log chunk-mean metrics every this many updates")
-    eval_every: int = field(0, "evaluate every this many updates (0: only at the end)")
-    eval_episodes: int = field(10, "episodes per evaluation (the paper: 10)")
-    eval_seed: int = field(1_000_000, "seed of the first evaluation episode")
     checkpoint_every: int = field(5_000, "checkpoint every this many updates (for resume)")
-    progress: bool = field(True, "draw a progress bar")
-
-    def __post_init__(self):
-        O.check_offline_config(self, NAME)
 
 
-class AdVILStack:
+class AdVILStack(O.OfflineStack):
     """S stacked AdVIL learners (one per seed) on one dataset."""
+
+    nets, optimizers = ("pi", "f"), ("opt_pi", "opt_f")
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
         if cfg.squash not in ("none", "tanh"):
@@ -160,27 +163,6 @@ class AdVILStack:
         policy.eval()
         return policy
 
-    def policy_state(self, k: int) -> dict[str, Any]:
-        return {"weights": [w[k].detach().clone() for w in self.pi.weights],
-                "biases": [b[k].detach().clone() for b in self.pi.biases]}
-
-    def load_policy_state(self, k: int, state: dict[str, Any]) -> None:
-        with torch.no_grad():
-            for w, s in zip(self.pi.weights, state["weights"]):
-                w[k].copy_(s)
-            for b, s in zip(self.pi.biases, state["biases"]):
-                b[k].copy_(s)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"pi": self.pi.state_dict(), "f": self.f.state_dict(), "opt_pi": self.opt_pi.state_dict(),
-                "opt_f": self.opt_f.state_dict(), "random": self.random.state_dict()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.pi.load_state_dict(state["pi"])
-        self.f.load_state_dict(state["f"])
-        O.load_adam_state(self.opt_pi, state["opt_pi"])
-        O.load_adam_state(self.opt_f, state["opt_f"])
-        self.random.load_state_dict(state["random"])
 
 
 #: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.

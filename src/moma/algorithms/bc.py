@@ -13,7 +13,7 @@ Usage::
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import torch
 
@@ -25,8 +25,9 @@ NAME = "bc"
 
 
 @dataclass(frozen=True)
-class Config:
-    """Behavioural cloning's hyperparameters (Tables 6 and 7; imitation's BC defaults otherwise)."""
+class Settings:
+    """Behavioural cloning's hyperparameters (Tables 6 and 7; imitation's BC defaults otherwise); the
+    offline loop's fields are ``offline.OfflineConfig``'s."""
 
     steps: int = field(100_000, "gradient steps (Table 6: 100k)")
     batch_size: int = field(32, "minibatch size (imitation's BC default)")
@@ -40,19 +41,19 @@ class Config:
     init: str = field("torch", "weight init: 'torch' (nn.Linear's) or 'orthogonal'")
     normalize_obs: bool = field(True, "normalise states with the expert data")
     normalize_eps: float = field(1e-3, "added to the expert std when normalising")
-    log_every: int = field(500, "log chunk-mean metrics every this many updates")
-    eval_every: int = field(0, "evaluate every this many updates (0: only at the end)")
-    eval_episodes: int = field(10, "episodes per evaluation (the paper: 10)")
-    eval_seed: int = field(1_000_000, "seed of the first evaluation episode")
-    checkpoint_every: int = field(10_000, "checkpoint every this many updates (for resume)")
-    progress: bool = field(True, "draw a progress bar")
-
-    def __post_init__(self):
-        O.check_offline_config(self, NAME)
 
 
-class BCStack:
+@dataclass(frozen=True)
+class Config(O.OfflineConfig, Settings):
+    """BC's Config: its ``Settings``, then the offline loop's fields."""
+
+    NAME: ClassVar[str] = NAME
+
+
+class BCStack(O.OfflineStack):
     """S stacked behavioural-cloning learners (one per seed) on one dataset."""
+
+    nets, optimizers = ("pi",), ("opt",)
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
         if cfg.loss not in ("mse", "gaussian"):
@@ -115,21 +116,22 @@ class BCStack:
         return policy
 
     def policy_state(self, k: int) -> dict[str, Any]:
-        return {"weights": [w[k].detach().clone() for w in self.pi.weights],
-                "biases": [b[k].detach().clone() for b in self.pi.biases],
-                "log_std": None if not self.gaussian else self.log_std[k].detach().clone()}
+        return {**super().policy_state(k), "log_std": None if not self.gaussian else self.log_std[k].detach().clone()}
+
+    def load_policy_state(self, k: int, state: dict[str, Any]) -> None:
+        super().load_policy_state(k, state)
+        if self.gaussian:
+            with torch.no_grad():
+                self.log_std[k].copy_(state["log_std"])
 
     def state_dict(self) -> dict[str, Any]:
-        return {"pi": self.pi.state_dict(), "log_std": self.log_std.detach().clone() if self.gaussian else None,
-                "opt": self.opt.state_dict(), "random": self.random.state_dict()}
+        return {**super().state_dict(), "log_std": self.log_std.detach().clone() if self.gaussian else None}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.pi.load_state_dict(state["pi"])
+        super().load_state_dict(state)
         if self.gaussian:
             with torch.no_grad():
                 self.log_std.copy_(state["log_std"])
-        O.load_adam_state(self.opt, state["opt"])
-        self.random.load_state_dict(state["random"])
 
 
 #: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.

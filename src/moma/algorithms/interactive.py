@@ -180,7 +180,7 @@ class InteractiveLearner(Learner):
                 metrics = self.core.update(self.aggregate, r)
                 row = {**metrics, "rollout_return": float(np.mean(data.returns)), "round_samples": float(len(data)),
                        "aggregate_samples": float(self.aggregate.n_samples), "beta": float(beta),
-                       "time_rollout_s": t1 - t0, "time_update_s": time.time() - t1}
+                       "time/rollout_s": t1 - t0, "time/update_s": time.time() - t1}
                 self._round += 1
                 advance(1)
                 if callbacks.on_point(self, r, row):

@@ -33,12 +33,33 @@ from typing import Any, Callable, ClassVar, Sequence
 import numpy as np
 import torch
 
+from moma.config import field
 from moma.data import ActionScaler, Dataset, Normalizer, load_demos
 from moma.errors import ConfigError
 from moma.nets import StackedMLP, generator  # noqa: F401  (the offline learners' networks)
 from moma.training.learner import CallbackList, Learner
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class OfflineConfig:
+    """The loop fields every offline Config shares (how often it logs, evaluates and checkpoints),
+    and their checks. An algorithm's Config is ``Config(OfflineConfig, Settings)``: its own
+    ``Settings`` (``steps`` first) come first in the field order (``moma train NAME --help``), these
+    after them; a Config redeclares a field here to give it its own default. ``NAME`` names the
+    learner in errors."""
+
+    NAME: ClassVar[str] = "offline"
+    log_every: int = field(500, "log chunk-mean metrics every this many updates")
+    eval_every: int = field(0, "evaluate every this many updates (0: only at the end)")
+    eval_episodes: int = field(10, "episodes per evaluation (the paper: 10)")
+    eval_seed: int = field(1_000_000, "seed of the first evaluation episode")
+    checkpoint_every: int = field(10_000, "checkpoint every this many updates (for resume)")
+    progress: bool = field(True, "draw a progress bar")
+
+    def __post_init__(self):
+        check_offline_config(self, self.NAME)
 
 
 def check_offline_config(cfg: Any, name: str) -> None:
@@ -289,6 +310,40 @@ class StackedRandomness:
     def load_state_dict(self, states: list[torch.Tensor]) -> None:
         for g, s in zip(self.generators, states):
             g.set_state(s)
+
+
+class OfflineStack:
+    """What the stacked cores (``BCStack``, ``AdVILStack``, ``ValueDICEStack``) share: their state
+    (the networks named in ``nets``, the ``make_adam`` optimisers named in ``optimizers``, the
+    minibatch generators ``random``) and network k's policy weights (``pi``'s) for the collapse
+    detector."""
+
+    nets: ClassVar[tuple[str, ...]] = ("pi",)
+    optimizers: ClassVar[tuple[str, ...]] = ()
+    pi: StackedMLP
+    random: StackedRandomness
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**{name: getattr(self, name).state_dict() for name in self.nets},
+                **{name: getattr(self, name).state_dict() for name in self.optimizers}, "random": self.random.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for name in self.nets:
+            getattr(self, name).load_state_dict(state[name])
+        for name in self.optimizers:
+            load_adam_state(getattr(self, name), state[name])
+        self.random.load_state_dict(state["random"])
+
+    def policy_state(self, k: int) -> dict[str, Any]:
+        return {"weights": [w[k].detach().clone() for w in self.pi.weights],
+                "biases": [b[k].detach().clone() for b in self.pi.biases]}
+
+    def load_policy_state(self, k: int, state: dict[str, Any]) -> None:
+        with torch.no_grad():
+            for w, s in zip(self.pi.weights, state["weights"]):
+                w[k].copy_(s)
+            for b, s in zip(self.pi.biases, state["biases"]):
+                b[k].copy_(s)
 
 
 def gather(table: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:

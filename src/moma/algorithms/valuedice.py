@@ -29,7 +29,7 @@ updates). Usage::
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import numpy as np
 import torch
@@ -44,8 +44,9 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # the release's twin_sac.Actor
 
 
 @dataclass(frozen=True)
-class Config:
-    """ValueDICE's hyperparameters: the released code's defaults (the paper used them, C.2)."""
+class Settings:
+    """ValueDICE's hyperparameters: the released code's defaults (the paper used them, C.2); the
+    offline loop's fields are ``offline.OfflineConfig``'s."""
 
     steps: int = field(500_000, "updates (C.2: the defaults, hence 500k)")
     batch_size: int = field(256, "expert minibatch (released code)")
@@ -60,15 +61,13 @@ class Config:
     hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions (released code)")
     normalize_obs: bool = field(True, "normalise states with the expert data (released code)")
     normalize_eps: float = field(1e-3, "added to the expert std when normalising (released code)")
-    log_every: int = field(500, "log chunk-mean metrics every this many updates")
-    eval_every: int = field(0, "evaluate every this many updates (0: only at the end)")
-    eval_episodes: int = field(10, "episodes per evaluation (the paper: 10)")
-    eval_seed: int = field(1_000_000, "seed of the first evaluation episode")
-    checkpoint_every: int = field(10_000, "checkpoint every this many updates (for resume)")
-    progress: bool = field(True, "draw a progress bar")
 
-    def __post_init__(self):
-        O.check_offline_config(self, NAME)
+
+@dataclass(frozen=True)
+class Config(O.OfflineConfig, Settings):
+    """ValueDICE's Config: its ``Settings``, then the offline loop's fields."""
+
+    NAME: ClassVar[str] = NAME
 
 
 class _Reverse(torch.autograd.Function):
@@ -83,8 +82,10 @@ class _Reverse(torch.autograd.Function):
         return -g
 
 
-class ValueDICEStack:
+class ValueDICEStack(O.OfflineStack):
     """S stacked ValueDICE learners (one per seed) on one dataset."""
+
+    nets, optimizers = ("pi", "nu"), ("opt_pi", "opt_nu")
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
         if cfg.init_states not in ("all", "first"):
@@ -187,20 +188,6 @@ class ValueDICEStack:
         policy.eval()
         return policy
 
-    def policy_state(self, k: int) -> dict[str, Any]:
-        return {"weights": [w[k].detach().clone() for w in self.pi.weights],
-                "biases": [b[k].detach().clone() for b in self.pi.biases]}
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"pi": self.pi.state_dict(), "nu": self.nu.state_dict(), "opt_pi": self.opt_pi.state_dict(),
-                "opt_nu": self.opt_nu.state_dict(), "random": self.random.state_dict()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.pi.load_state_dict(state["pi"])
-        self.nu.load_state_dict(state["nu"])
-        O.load_adam_state(self.opt_pi, state["opt_pi"])
-        O.load_adam_state(self.opt_nu, state["opt_nu"])
-        self.random.load_state_dict(state["random"])
 
 
 #: The stacked core (S networks in one process): ``STACK(cfg, data, seeds)``.
