@@ -113,3 +113,150 @@ def test_bad_input_is_refused_in_one_line(pendulum_demos):
         moma.BC("Pendulum-v1", demos=pendulum_demos, config=moma.BC.Config(progress=False)).learn(-1)
     with pytest.raises(ConfigError, match="no policy before the first round"):
         moma.DAgger("CartPole-v1", expert=lambda obs: np.zeros(len(obs), dtype=int)).policy
+
+
+# -- points are the only way out -----------------------------------------------------------------
+
+
+class Recorder(moma.Callback):
+    """Every point's metrics as a metrics.jsonl row would hold them (keys under train/, NaN as null)."""
+
+    def __init__(self):
+        self.rows = []
+
+    def on_point(self, learner, step, metrics):
+        if metrics:
+            self.rows.append({"step": step, **{k if "/" in k else f"train/{k}": (None if v != v else float(v))
+                                               for k, v in metrics.items()}})
+
+
+def _learning_rows(rows):
+    """Rows without the eval/ rows of moma.train and without the time/ keys and column."""
+    return [{k: v for k, v in r.items() if k != "time" and not k.startswith("time/")} for r in rows
+            if not any(k.startswith("eval/") for k in r)]
+
+
+def _inputs(name, pendulum_demos, cartpole_expert_dir):
+    env, needs, settings, _ = CASES[name]
+    inputs = {"demos": pendulum_demos} if needs == "demos" else {"expert": moma.load_expert(cartpole_expert_dir, env)}
+    return env, inputs, getattr(moma, name).Config(**settings)
+
+
+@pytest.mark.parametrize("name", ["BC", "AdVIL", "ValueDICE", "DAgger", "DAeQuIL"])
+def test_plain_learn_sees_the_rows_that_train_writes(name, pendulum_demos, cartpole_expert_dir, tmp_path):
+    from moma.logging import read_metrics
+
+    torch.set_num_threads(1)
+    env, inputs, cfg = _inputs(name, pendulum_demos, cartpole_expert_dir)
+    cls = getattr(moma, name)
+    recorder = Recorder()
+    plain = cls(env, **inputs, config=cfg, seed=0)
+    plain.learn(plain.schedule().total, callbacks=[recorder])
+    moma.train(cls(env, **inputs, config=cfg, seed=0), run_dir=tmp_path, verbose=False)
+    written = read_metrics(tmp_path)
+    assert any(k.startswith("eval/") for r in written for k in r)  # train's evaluations are rows of their own
+    assert len(recorder.rows) == 2  # two chunks of 100 updates, or two rounds
+    assert _learning_rows(recorder.rows) == _learning_rows(written)
+    if name in ("DAgger", "DAeQuIL"):  # a round's timings are time/ keys, the rest is learning
+        assert {"time/rollout_s", "time/update_s", "train/rollout_return"} <= recorder.rows[0].keys()
+
+
+def test_the_writers_give_json_lines_and_tensorboard_from_plain_learn(pendulum_demos, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from moma.logging import read_metrics
+
+    recorder = Recorder()
+    learner = moma.BC("Pendulum-v1", demos=pendulum_demos, config=moma.BC.Config(**OFFLINE), seed=0)
+    learner.learn(200, callbacks=[recorder, moma.JSONLinesWriter(tmp_path / "jl"), moma.TensorBoardWriter(tmp_path / "tb")])
+    rows = read_metrics(tmp_path / "jl")
+    assert [r["step"] for r in rows] == [100, 200] and _learning_rows(rows) == recorder.rows
+    assert (tmp_path / "jl" / "metrics.csv").read_text().splitlines()[0] == "step,time,key,value"
+    assert not list((tmp_path / "jl").glob("events.out.tfevents.*"))
+    assert not (tmp_path / "tb" / "metrics.jsonl").exists()
+    events = EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    assert [(e.step, e.value) for e in events.Scalars("train/loss")] == [
+        (r["step"], pytest.approx(r["train/loss"], rel=1e-6)) for r in recorder.rows]
+    # one writer across calls appends; a new writer on the folder starts it over, unless told to append
+    writer = moma.MetricsWriter(tmp_path / "both")
+    learner.learn(100, callbacks=[writer]).learn(100, callbacks=[writer])
+    assert [r["step"] for r in read_metrics(tmp_path / "both")] == [300, 400]
+    assert list((tmp_path / "both").glob("events.out.tfevents.*"))
+    learner.learn(100, callbacks=[moma.JSONLinesWriter(tmp_path / "both", append=True)])
+    assert [r["step"] for r in read_metrics(tmp_path / "both")] == [300, 400, 500]
+    learner.learn(100, callbacks=[moma.JSONLinesWriter(tmp_path / "both")])
+    assert [r["step"] for r in read_metrics(tmp_path / "both")] == [600]
+    with pytest.raises(ValueError, match="writes the tables"):
+        moma.MetricsWriter(tmp_path, files=False, tensorboard=False)
+
+
+def test_the_wandb_writer_logs_every_point_offline(pendulum_demos, tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_DIR", str(tmp_path))
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    recorder = Recorder()
+    writer = moma.WandbWriter(project="moma-test", dir=str(tmp_path))
+    learner = moma.BC("Pendulum-v1", demos=pendulum_demos, config=moma.BC.Config(**OFFLINE), seed=0)
+    learner.learn(200, callbacks=[recorder, writer])
+    run = writer.run
+    assert run.config["learner"] == "bc" and run.config["steps"] == 200
+    assert run.summary["train/loss"] == pytest.approx(recorder.rows[-1]["train/loss"])
+    writer.finish()
+    assert writer.run is None and list(tmp_path.glob("wandb/offline-run-*/run-*.wandb"))
+
+
+def test_the_wandb_writer_without_wandb_says_what_to_install(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "wandb", None)  # import wandb then fails
+    with pytest.raises(ConfigError, match=r'pip install "moma\[wandb\]"'):
+        moma.WandbWriter(project="x")
+
+
+# -- a learner's randomness is its own ----------------------------------------------------------------
+
+
+def _weights(learner):
+    return [t.clone() for t in learner.policy.state_dict().values()]
+
+
+@pytest.mark.parametrize("name", ["BC", "SQIL", "DAgger"])
+def test_building_another_learner_or_drawing_between_construction_and_learn_changes_nothing(
+        name, pendulum_demos, cartpole_expert_dir):
+    import random
+
+    torch.set_num_threads(1)
+    env, inputs, cfg = _inputs(name, pendulum_demos, cartpole_expert_dir)
+    cls, n = getattr(moma, name), CASES[name][3]
+    undisturbed = _weights(cls(env, **inputs, config=cfg, seed=0).learn(n))
+    learner = cls(env, **inputs, config=cfg, seed=0)
+    moma.BC("Pendulum-v1", demos=pendulum_demos, config=moma.BC.Config(**OFFLINE), seed=5)  # seeds nothing global now
+    np.random.rand(7), torch.rand(7), random.random()
+    disturbed = _weights(learner.learn(n))
+    assert all(torch.equal(a, b) for a, b in zip(undisturbed, disturbed))
+
+
+def test_a_learner_leaves_the_callers_generators_as_they_were(pendulum_demos, tmp_path):
+    import random
+
+    np.random.seed(11), torch.manual_seed(11), random.seed(11)
+    expected = np.random.rand(3), torch.rand(3), random.random()
+    np.random.seed(11), torch.manual_seed(11), random.seed(11)
+    learner = moma.BC("Pendulum-v1", demos=pendulum_demos, config=moma.BC.Config(**OFFLINE), seed=0)
+    learner.learn(100)
+    learner.save(tmp_path / "bc.zip")
+    moma.BC.load(tmp_path / "bc.zip").state_dict()
+    got = np.random.rand(3), torch.rand(3), random.random()
+    assert np.array_equal(got[0], expected[0]) and torch.equal(got[1], expected[1]) and got[2] == expected[2]
+
+
+def test_state_dict_outside_learn_holds_the_learners_generators_not_the_callers(pendulum_demos):
+    torch.set_num_threads(1)
+    learner = moma.SQIL("Pendulum-v1", demos=pendulum_demos, config=moma.SQIL.Config(**SAC), seed=0).learn(100)
+    before = learner.state_dict()
+    torch.rand(5), np.random.rand(5)  # the caller's draws
+    after = learner.state_dict()
+    assert torch.equal(before["model"]["rng"]["torch"], after["model"]["rng"]["torch"])
+    assert not torch.equal(after["model"]["rng"]["torch"], torch.get_rng_state())
