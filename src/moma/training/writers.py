@@ -114,7 +114,7 @@ class WandbWriter(Callback):
 
     def on_point(self, learner: Any, step: int, metrics: dict[str, float]) -> None:
         if metrics:
-            self.run.log(full_keys(metrics), step=int(step))
+            self.run.log(full_keys(metrics), step=int(step), commit=True)
 
     def finish(self) -> None:
         """End the run this writer started (one given as ``run`` is its owner's to finish)."""
