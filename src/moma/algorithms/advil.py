@@ -174,7 +174,12 @@ PRESETS = {"AntBulletEnv-v0": {"steps": 100_000}}
 
 
 class AdVIL(O.OfflineLearner):
-    """AdVIL as a moma learner: ``AdVIL(env, demos=..., config=AdVIL.Config(...), seed=0).learn(n)``."""
+    """AdVIL as a moma learner: ``AdVIL(env, demos=..., config=AdVIL.Config(...), seed=0).learn(n)``.
+
+    ``learn(n)`` makes exactly n gradient updates, however it is split. ``Config.steps`` is the
+    planned length: what ``moma.train`` (and ``moma train advil``) run when given no length, and the
+    horizon of ``clip_after`` (clipping starts after ``clip_after * steps`` updates, whatever
+    ``learn`` is given)."""
 
     name = NAME
     Config = Config

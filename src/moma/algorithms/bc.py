@@ -139,7 +139,11 @@ STACK = BCStack
 
 
 class BC(O.OfflineLearner):
-    """BC as a moma learner: ``BC(env, demos=..., config=BC.Config(...), seed=0).learn(n)``."""
+    """BC as a moma learner: ``BC(env, demos=..., config=BC.Config(...), seed=0).learn(n)``.
+
+    ``learn(n)`` makes exactly n gradient updates, however it is split. ``Config.steps`` is the
+    planned length: what ``moma.train`` (and ``moma train bc``) run when given no length; BC reads
+    it nowhere else."""
 
     name = NAME
     Config = Config

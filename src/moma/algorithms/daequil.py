@@ -300,6 +300,10 @@ class DAeQuILCore:
 class DAeQuIL(InteractiveLearner):
     """DAeQuIL as a moma learner: ``DAeQuIL(env, expert=..., config=DAeQuIL.Config(...), seed=0).learn(rounds)``.
 
+    ``learn(n)`` plays exactly n rounds. ``Config.rounds`` is the planned number: what
+    ``moma.train`` (and ``moma train daequil``) run when given no length. ``pi_steps`` and
+    ``f_steps`` are the policy's and the discriminator's updates after each round.
+
     ``moments``: a moment map m(s, a) (``moma.algorithms.moments``); default from the config."""
 
     name = "daequil"

@@ -117,7 +117,11 @@ class DAggerCore:
 
 
 class DAgger(InteractiveLearner):
-    """DAgger as a moma learner: ``DAgger(env, expert=..., config=DAgger.Config(...), seed=0).learn(rounds)``."""
+    """DAgger as a moma learner: ``DAgger(env, expert=..., config=DAgger.Config(...), seed=0).learn(rounds)``.
+
+    ``learn(n)`` plays exactly n rounds. ``Config.rounds`` is the planned number: what
+    ``moma.train`` (and ``moma train dagger``) run when given no length. ``Config.steps`` is not a
+    length of the run: it is the supervised updates made after each round."""
 
     name = "dagger"
     Config = Config

@@ -120,7 +120,8 @@ class RoundUpdater(Protocol):
 
 
 class InteractiveLearner(Learner):
-    """A learner that asks an expert: ``learn(n)`` plays n rounds, each collect, aggregate, update.
+    """A learner that asks an expert: ``learn(n)`` plays exactly n rounds, each collect, aggregate,
+    update; ``Config.rounds`` is the planned number, which ``moma.train`` runs by default.
 
     Round 0 rolls out the expert (its rollouts are the demonstrations); round i > 0 rolls out the
     current policy (mixed step by step with the expert with probability beta ** i), asks the

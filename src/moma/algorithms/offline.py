@@ -357,7 +357,9 @@ def gather(table: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 class OfflineLearner(Learner):
     """A learner from demonstrations alone, one network of ``Stack`` (the algorithm's stacked core).
 
-    ``learn(n)`` makes n gradient updates. Minibatches are drawn a chunk of ``log_every`` updates
+    ``learn(n)`` makes exactly n gradient updates; ``Config.steps`` is the planned length, which
+    ``moma.train`` runs by default (SB3's convention: ``learn`` decides how long, and a schedule
+    that needs a horizon, AdVIL's ``clip_after``, reads it from the config). Minibatches are drawn a chunk of ``log_every`` updates
     at a time; a call that ends inside a chunk keeps the rest of it for the next call, so any
     split of the updates into ``learn`` calls gives the numbers of one call. The points (see
     ``moma.training.learner``) are the chunk ends, with the chunk's mean metrics. With a collapse

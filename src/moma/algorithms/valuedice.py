@@ -195,7 +195,11 @@ STACK = ValueDICEStack
 
 
 class ValueDICE(O.OfflineLearner):
-    """ValueDICE as a moma learner: ``ValueDICE(env, demos=..., config=ValueDICE.Config(...), seed=0).learn(n)``."""
+    """ValueDICE as a moma learner: ``ValueDICE(env, demos=..., config=ValueDICE.Config(...), seed=0).learn(n)``.
+
+    ``learn(n)`` makes exactly n gradient updates, however it is split. ``Config.steps`` is the
+    planned length: what ``moma.train`` (and ``moma train valuedice``) run when given no length;
+    ValueDICE reads it nowhere else."""
 
     name = NAME
     Config = Config
