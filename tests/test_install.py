@@ -55,6 +55,14 @@ def _declared() -> set[str]:
     return names
 
 
+def _optional() -> set[str]:
+    """Distributions that only an optional extra outside ``test`` declares (not installed by ``make test``)."""
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"].get("optional-dependencies", {})
+    tested = {s.split("[")[0].split(">")[0].split("=")[0].strip() for s in extras.get("test", [])}
+    return {s.split("[")[0].split(">")[0].split("=")[0].strip() for name, specs in extras.items() if name != "test"
+            for s in specs} - tested
+
+
 def _imported_top_levels() -> dict[str, str]:
     """Top-level modules that src/moma imports anywhere (module level or inside functions)."""
     found: dict[str, str] = {}
@@ -80,6 +88,8 @@ def test_every_third_party_import_is_declared():
         if top == "moma" or top in sys.stdlib_module_names:
             continue
         dists = {d.lower().replace("_", "-") for d in providers.get(top, [])}
+        if not dists and top in _optional():  # an optional extra's (wandb), absent from this environment
+            continue
         if not dists:
             missing[top] = f"{where}: not installed in this environment"
         elif not dists & declared:
