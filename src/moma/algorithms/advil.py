@@ -25,7 +25,7 @@ or ``train(cfg, data, seeds)`` for several seeds stacked in one process.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Sequence
+from typing import ClassVar, Sequence
 
 import torch
 
