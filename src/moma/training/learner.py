@@ -55,6 +55,8 @@ class Callback:
     ``on_point(learner, step, metrics)``: at every point (see the module docstring). ``step`` is
     the x of a learning curve there (updates, environment steps or the round just finished);
     ``metrics`` are the learner's means since the last point (may be empty). Return True to stop.
+    The points are the only way a learner's metrics go out: ``moma.training.writers`` has callbacks
+    that write them (JSON lines and CSV, TensorBoard, Weights & Biases).
     """
 
     def on_start(self, learner: "Learner") -> None:
