@@ -152,7 +152,14 @@ def test_plain_learn_sees_the_rows_that_train_writes(name, pendulum_demos, cartp
     recorder = Recorder()
     plain = cls(env, **inputs, config=cfg, seed=0)
     plain.learn(plain.schedule().total, callbacks=[recorder])
-    moma.train(cls(env, **inputs, config=cfg, seed=0), run_dir=tmp_path, verbose=False)
+    loggers = []  # the driver subscribes to the points; it hands the learner no logger
+
+    class Watch(moma.Callback):
+        def on_point(self, learner, step, metrics):
+            loggers.append(learner.logger)
+
+    moma.train(cls(env, **inputs, config=cfg, seed=0), run_dir=tmp_path, verbose=False, callbacks=[Watch()])
+    assert loggers and not any(loggers)
     written = read_metrics(tmp_path)
     assert any(k.startswith("eval/") for r in written for k in r)  # train's evaluations are rows of their own
     assert len(recorder.rows) == 2  # two chunks of 100 updates, or two rounds
