@@ -120,7 +120,8 @@ class RoundUpdater(Protocol):
 
 
 class InteractiveLearner(Learner):
-    """A learner that asks an expert: ``learn(n)`` plays n rounds, each collect, aggregate, update.
+    """A learner that asks an expert: ``learn(n)`` plays exactly n rounds, each collect, aggregate,
+    update; ``Config.rounds`` is the planned number, which ``moma.train`` runs by default.
 
     Round 0 rolls out the expert (its rollouts are the demonstrations); round i > 0 rolls out the
     current policy (mixed step by step with the expert with probability beta ** i), asks the
@@ -180,7 +181,7 @@ class InteractiveLearner(Learner):
                 metrics = self.core.update(self.aggregate, r)
                 row = {**metrics, "rollout_return": float(np.mean(data.returns)), "round_samples": float(len(data)),
                        "aggregate_samples": float(self.aggregate.n_samples), "beta": float(beta),
-                       "time_rollout_s": t1 - t0, "time_update_s": time.time() - t1}
+                       "time/rollout_s": t1 - t0, "time/update_s": time.time() - t1}
                 self._round += 1
                 advance(1)
                 if callbacks.on_point(self, r, row):
