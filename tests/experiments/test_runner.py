@@ -148,7 +148,7 @@ def test_a_run_held_by_another_process_is_left_alone(store_dir):
 
     spec = toy_spec()
     run_dir = Store(store_dir).add(spec)
-    with open(run_dir / ".lock", "a") as handle:  # as another sweep on the same store would
+    with open(run_dir.parent / f".{spec.run_id}.lock", "a") as handle:  # as another sweep on the same store would
         fcntl.flock(handle, fcntl.LOCK_EX)
         summary, _ = _sweep([spec], store_dir)
     assert summary.busy == [spec.run_id] and not summary.completed and not summary.ok

@@ -1,4 +1,7 @@
-"""What a trainer gets besides its spec: the run's folder (``moma.training.RunFolder``) and its spec."""
+"""What a trainer gets besides its spec: the run's folder (``moma.training.RunFolder``) and its spec.
+
+The runner opens it with ``RunContext.open(run_dir, spec=..., lock=...)`` (``RunFolder.open``),
+under the lock it took before reading the run's status."""
 
 from __future__ import annotations
 
@@ -9,6 +12,7 @@ from typing import Any, Mapping, TypeVar
 
 from moma.errors import ConfigError
 from moma.experiments.spec import RunSpec
+from moma.experiments.store import FINAL
 from moma.logging import MetricsLogger
 from moma.training.run import RunFolder, load_checkpoint_file  # noqa: F401  (re-exported for the runner)
 
@@ -22,6 +26,8 @@ class RunContext(RunFolder):
     ``save_policy``), plus the spec and the torch threads this run may use (already set).
     """
 
+    atomic_files = (*RunFolder.atomic_files, FINAL)
+
     def __init__(
         self,
         spec: RunSpec,
@@ -34,6 +40,8 @@ class RunContext(RunFolder):
         super().__init__(run_dir, logger, log, checkpoint)
         self.spec = spec
         self.num_threads = num_threads
+        self.describe_run(run_id=spec.run_id, algorithm=spec.algorithm, env=spec.env, seed=spec.seed,
+                          n_trajectories=spec.n_trajectories, data=spec.data, spec=spec.to_dict())
 
     def config(self, defaults: C) -> C:
         """The spec's overrides applied to ``defaults`` (a dataclass instance, type-checked by

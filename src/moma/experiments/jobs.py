@@ -1,7 +1,12 @@
-"""One run, in whichever process runs it: ``execute_job`` holds the run's lock, writes its status,
-resumes it from its checkpoint, calls its trainer and records its result or its failure. It never
-raises for a trainer's error: the error and traceback go to status.json and log.txt and the sweep
-goes on. Executors (``moma.experiments.executors``) send it plain dicts (``make_job``)."""
+"""One run, in whichever process runs it: ``execute_job`` takes the run's lock, writes its status,
+opens its folder (``RunContext.open``: resumed from its checkpoint, or afresh), calls its trainer
+and records its result or its failure. It never raises for a trainer's error: the error and
+traceback go to status.json and log.txt and the sweep goes on. Executors
+(``moma.experiments.executors``) send it plain dicts (``make_job``).
+
+The folder itself (the lock, resuming, closing, the checkpoint, record.json) is
+``moma.training.run.RunFolder``'s; what the runner adds is status.json, log.txt and final.json.
+"""
 
 from __future__ import annotations
 
@@ -20,16 +25,17 @@ from moma.experiments.registry import resolve_target, trainer_target
 from moma.experiments.spec import RunSpec
 from moma.experiments.store import Store
 from moma.io import atomic_write_json
-from moma.logging import STOPPING_CLOSE_S, MetricsLogger, truncate_lines
+from moma.training.run import RunLock, check_run_dir, empty_run_dir
 
 
 def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, capture: bool = True,
-             trusted: bool = False) -> dict[str, Any]:
+             trusted: bool = False, overwrite: bool = False) -> dict[str, Any]:
     """The picklable description of one run that executors hand to ``execute_job``.
 
     trusted: a run whose spec pins its data file's SHA-256 (``trusted="sha256:..."``, the paper's
     figures) reads the file whatever its digest (``moma reproduce --trusted``). The spec, and so
     the run's id and folder, stay as they are: the same run, allowed to read another file.
+    overwrite: start the run over (its folder emptied, once its lock is held) even when complete.
     """
     return {
         "spec": spec.to_dict(),
@@ -39,25 +45,35 @@ def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, captur
         "num_threads": num_threads,
         "capture": capture,
         "trusted": bool(trusted),
+        "overwrite": bool(overwrite),
     }
 
 
 def execute_job(job: dict[str, Any]) -> dict[str, Any]:
-    """Run one job to completion or failure; return an outcome dict (never raises for the trainer)."""
+    """Run one job to completion or failure; return an outcome dict (never raises for the trainer).
+
+    State ``busy``: another process holds the run's lock (nothing was changed); ``complete`` with
+    ``skipped``: it was complete already (and not to be overwritten)."""
     spec = RunSpec.from_dict(job["spec"])
     store = Store(job["store"])
     run_id = spec.run_id
-    run_dir = store.add(spec)
-    with S.run_lock(run_dir) as locked:
-        if not locked:
-            return {"run_id": run_id, "state": "busy"}
+    run_dir = check_run_dir(store.run_dir(run_id), overwrite=bool(job.get("overwrite")))
+    lock = RunLock(run_dir)
+    if not lock.acquire():
+        return {"run_id": run_id, "state": "busy", "error": str(lock.busy())}
+    try:
+        if job.get("overwrite") and run_dir.is_dir():
+            empty_run_dir(run_dir)
+        store.add(spec)
         status = store.status(run_id) or {}
         if status.get("state") == "complete":
             return {"run_id": run_id, "state": "complete", "skipped": True}
-        return _execute_locked(job, spec, store, run_dir, status)
+        return _execute_locked(job, spec, store, run_dir, status, lock)
+    finally:
+        lock.release()
 
 
-def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dict) -> dict[str, Any]:
+def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dict, lock: RunLock) -> dict[str, Any]:
     run_id = spec.run_id
     threads = job.get("num_threads")
     if threads:
@@ -67,14 +83,14 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
     log = _run_log(run_dir, run_id)
     starts = int(status.get("starts", 0)) + 1
     t0 = time.time()
-    logger = None
+    ctx = None
     stopping = False
     try:
-        from moma.experiments.context import RunContext, load_checkpoint_file
+        from moma.experiments.context import RunContext
 
         # A checkpoint that cannot be loaded safely fails the run with what to do: starting over
         # would silently throw away its work.
-        checkpoint = load_checkpoint_file(run_dir / S.CHECKPOINT)
+        ctx = RunContext.open(run_dir, lock=lock, log=log, spec=spec, num_threads=threads)
         store.update_status(
             run_id,
             state="running",
@@ -83,19 +99,12 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
             host=socket.gethostname(),
             pid=os.getpid(),
             starts=starts,
-            resumed=checkpoint is not None,
+            resumed=ctx.resumed,
             error=None,
             traceback=None,
             note=None,
         )
-        log.info("start %d of %s (%s)%s", starts, run_id, job["target"], ", resuming from checkpoint" if checkpoint else "")
-        if checkpoint is not None:
-            logger = MetricsLogger(run_dir, resume=checkpoint["logger"])
-            truncate_lines(run_dir / S.EVALS, int(checkpoint["evals"]))
-        else:
-            logger = MetricsLogger(run_dir, fresh=True)
-            (run_dir / S.EVALS).unlink(missing_ok=True)
-        ctx = RunContext(spec, run_dir, logger, log, checkpoint, num_threads=threads)
+        log.info("start %d of %s (%s)%s", starts, run_id, job["target"], ", resuming from checkpoint" if ctx.resumed else "")
         fn = resolve_target(job["target"])
         trainer_spec = spec
         if job.get("trusted") and isinstance(spec.trusted, str):
@@ -104,14 +113,11 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
         with _captured(run_dir, job.get("capture", True)):
             result = fn(trainer_spec, ctx)
         final = _final_metrics(result, job["target"])
-        logger.close()
-        logger = None
+        ctx.finish(final)  # the metrics closed, record.json written
         duration = time.time() - t0
         # final.json first, then the status: a run that says "complete" has its results.
         atomic_write_json(run_dir / S.FINAL, {"run_id": run_id, "metrics": final, "duration_s": duration})
         store.update_status(run_id, state="complete", finished=S.now(), duration_s=duration)
-        # The checkpoint is only for resuming (it may hold a replay buffer): drop it once done.
-        (run_dir / S.CHECKPOINT).unlink(missing_ok=True)
         log.info("complete in %.1fs: %s", duration, final)
         return {"run_id": run_id, "state": "complete", "metrics": final, "duration_s": duration}
     except Exception as err:
@@ -126,9 +132,9 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
         stopping = True
         raise
     finally:
-        if logger is not None:  # a stopping run promptly: the driver kills a worker slow to stop
+        if ctx is not None:  # a stopping run promptly: the driver kills a worker slow to stop
             with contextlib.suppress(Exception):
-                logger.close(timeout=STOPPING_CLOSE_S if stopping else None)
+                ctx.close(stopping=stopping)  # a complete run's checkpoint goes; the lock stays the caller's
         for handler in list(log.handlers):
             handler.close()
             log.removeHandler(handler)

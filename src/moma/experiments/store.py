@@ -14,8 +14,10 @@ Layout of a store folder::
         evals.jsonl           evaluation points: step, returns, mean, std, se, n
         checkpoint.pt         the trainer's last checkpoint (atomic)
         policy.zip | .pt      the final policy (atomic): a MomaPolicy or SB3 zip, else torch.save
+        record.json           the run's record (moma.training.record; atomic, written before final.json)
         final.json            the trainer's final metrics (atomic, written before "complete")
         log.txt               the run's log: starts, resumes, output, traceback
+      runs/.<run_id>.lock     the run's lock (moma.training.run.RunLock), beside its folder
       report/                 report.md, index.html and the plots (moma report STORE)
 
 States: ``pending`` (planned), ``running``, ``complete`` (final.json is on disk), ``failed``
@@ -39,17 +41,14 @@ from typing import Any, Iterator
 from moma.experiments.spec import RunSpec
 from moma.io import atomic_write_json
 from moma.logging import read_jsonl
+from moma.training.run import CHECKPOINT, CONFIG, EVALS, POLICY, POLICY_ZIP, RECORD  # noqa: F401  (the run folder's files)
 
 STATES = ("pending", "running", "complete", "failed")
 
+# The runner's own files; the run folder's are moma.training.run's.
 SPEC = "spec.json"
 STATUS = "status.json"
-CONFIG = "config.json"
 FINAL = "final.json"
-EVALS = "evals.jsonl"
-CHECKPOINT = "checkpoint.pt"
-POLICY = "policy.pt"
-POLICY_ZIP = "policy.zip"  # a MomaPolicy (load_policy) or an SB3 model (load_expert)
 LOG = "log.txt"
 SWEEPS = "sweeps.json"
 
@@ -163,25 +162,6 @@ def effective_state(status: dict[str, Any] | None) -> str | None:
         if isinstance(pid, int) and not pid_alive(pid):
             return "interrupted"
     return state
-
-
-@contextlib.contextmanager
-def run_lock(run_dir: Path) -> Iterator[bool]:
-    """Hold the run's lock for as long as it runs; yields False when another process holds it.
-
-    An flock dies with its process, so a killed worker never leaves a stale lock behind.
-    """
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run_dir / ".lock", "a") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            yield False
-            return
-        try:
-            yield True
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 @contextlib.contextmanager

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import shutil
 import sys
 import types
 import typing
@@ -145,14 +144,13 @@ def run(args: argparse.Namespace, name: str, fields: tuple[str, ...]) -> int:
                    overrides=overrides, trusted=bool(getattr(args, "trusted", False)))
     store = Store(args.out)
     run_dir = store.run_dir(spec.run_id)
-    if args.overwrite and run_dir.exists():
-        shutil.rmtree(run_dir)
     threads = configure_threads()  # one by default; $MOMA_THREADS to change it (moma.threads)
-    outcome = execute_job(make_job(spec, store, num_threads=threads, capture=False))
+    # --overwrite empties the folder only once the run's lock is held (refused while another process has it)
+    outcome = execute_job(make_job(spec, store, num_threads=threads, capture=False, overwrite=args.overwrite))
     if outcome["state"] == "failed":
         raise ConfigError(f"{name} failed: {outcome['error']} (run folder {run_dir}, log {run_dir / 'log.txt'})")
     if outcome["state"] == "busy":
-        raise ConfigError(f"{name}: run {spec.run_id} is being trained by another process ({run_dir})")
+        raise ConfigError(f"{name}: run {spec.run_id}: {outcome['error']}")
     if outcome.get("skipped"):
         console.print(f"{name}: run {spec.run_id} is already complete in {run_dir} (--overwrite to train it again)")
         return 0

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from moma.errors import ConfigError
-from moma.logging import STOPPING_CLOSE_S
 from moma.training.learner import Callback, CallbackList, Learner
 from moma.training.run import RunFolder
 
@@ -149,6 +148,10 @@ def train(
     ``steps`` is the run's total, counted from the learner's step 0: a resumed run continues to
     it. ``resume``: continue from ``run_dir``'s checkpoint when there is one (else it starts over,
     emptying the folder's metrics and evaluations).
+
+    ``run_dir`` is held for the run (``RunFolder.open``): a folder that another process is
+    training in is refused with ``moma.training.run.RunBusy`` before anything in it changes. A
+    finished run leaves ``record.json`` (``moma.training.record``) beside its policy.
     """
     base = learner.schedule()
     changes = {k: v for k, v in dict(total=steps, eval_every=eval_every, eval_episodes=eval_episodes, eval_seed=eval_seed,
@@ -157,28 +160,34 @@ def train(
     if learner.nominal_checkpoints() and "checkpoint_every" not in changes:
         schedule = dataclasses.replace(schedule, checkpoint_every=schedule.eval_every)
     owned = folder is None and run_dir is not None
-    if owned:
-        from moma.threads import thread_settings
-        from moma.training.learner import config_to_json
-
+    if owned:  # the run's lock is held from here to folder.close (RunBusy when another process has it)
         folder = RunFolder.open(run_dir, resume=resume)
-        folder.write_config(config_to_json(learner.config), name=str(run_dir),
-                            about={"learner": learner.name, "env_id": learner.env_id, "seed": learner.seed,
-                                   "schedule": dataclasses.asdict(schedule), "threads": thread_settings()})
-    driver = _Driver(schedule, folder, verbose=verbose)
-    state = folder.load_checkpoint() if folder is not None else None
-    if state is not None:
-        learner.load_state_dict(state["learner"])
-        driver.load(state["driver"])
-        learner.after_resume()
-        if verbose:
-            print(f"[{learner.name}] resumed at {learner.unit} {learner.step}", flush=True)
-    if folder is not None:
-        learner.logger = folder.logger
-    # default: a bar on a terminal, unless the config says no (the offline Configs' ``progress``)
-    show = (sys.stdout.isatty() and getattr(learner.config, "progress", True)) if progress is None else progress
     stopping = False
     try:
+        if owned:
+            from moma.threads import thread_settings
+            from moma.training.learner import config_to_json
+
+            folder.write_config(config_to_json(learner.config), name=str(run_dir),
+                                about={"learner": learner.name, "env_id": learner.env_id, "seed": learner.seed,
+                                       "schedule": dataclasses.asdict(schedule), "threads": thread_settings()})
+        if folder is not None:
+            demos = learner.demos
+            folder.describe_run(algorithm=learner.name, env=learner.env_id, seed=learner.seed,
+                                budget={"steps": schedule.total, "unit": learner.unit}, schedule=dataclasses.asdict(schedule),
+                                **({} if demos is None else {"n_trajectories": len(demos), "n_steps": demos.n_steps}))
+        driver = _Driver(schedule, folder, verbose=verbose)
+        state = folder.load_checkpoint() if folder is not None else None
+        if state is not None:
+            learner.load_state_dict(state["learner"])
+            driver.load(state["driver"])
+            learner.after_resume()
+            if verbose:
+                print(f"[{learner.name}] resumed at {learner.unit} {learner.step}", flush=True)
+        if folder is not None:
+            learner.logger = folder.logger
+        # default: a bar on a terminal, unless the config says no (the offline Configs' ``progress``)
+        show = (sys.stdout.isatty() and getattr(learner.config, "progress", True)) if progress is None else progress
         remaining = schedule.total - learner.step
         if remaining > 0:
             learner.learn(remaining, CallbackList([driver, *callbacks]), progress=show)
@@ -191,13 +200,13 @@ def train(
         last = driver.evals[-1]
         metrics = {**learner.final_metrics(), "final_return": float(last["mean"]), "final_return_se": float(last["se"]),
                    "best_return": float(max(e["mean"] for e in driver.evals)), "steps": float(learner.step)}
-    except (KeyboardInterrupt, SystemExit):  # Ctrl-C, SIGTERM: stop without waiting long on TensorBoard
-        stopping = True
+        if owned:
+            folder.finish(metrics)  # record.json; the runner finishes the folders it owns itself
+    except BaseException as err:  # Ctrl-C, SIGTERM: stop without waiting long on TensorBoard
+        stopping = not isinstance(err, Exception)
         raise
     finally:
         learner.logger = None
-        if owned:
-            folder.logger.close(timeout=STOPPING_CLOSE_S if stopping else None)
-    if owned:
-        folder.checkpoint_path.unlink(missing_ok=True)
+        if owned:  # the checkpoint of a finished run goes, and the lock is released
+            folder.close(stopping=stopping)
     return TrainResult(learner, driver.evals, metrics, None if folder is None else folder.run_dir)
