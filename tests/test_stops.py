@@ -141,3 +141,35 @@ def test_a_resumed_metrics_logger_keeps_its_clock(tmp_path):
     with MetricsLogger(tmp_path, resume=old, tensorboard=False) as logger:
         logger.log(3, {"loss": 0.25})
     assert read_metrics(tmp_path)[2]["time"] >= rows[1]["time"]
+
+
+@pytest.mark.slow  # about 20 s; tests/test_run_folder.py checks the same refusal against a held lock in 2 s
+def test_overwrite_while_another_process_trains_the_run_is_refused_and_that_run_goes_on(tmp_path, pendulum_demos, capsys):
+    # Two `moma train` processes on one run, the second with --overwrite: it is refused before it
+    # removes anything, and the first completes alone, with the numbers of a run never disturbed.
+    from moma.cli import main
+
+    store = Store(tmp_path / "store")
+    cmd = _command("bc", store.root, demos=pendulum_demos)
+    cmd[cmd.index("--steps") + 1] = "4000"  # a few seconds past its first checkpoint, at 100
+    first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env={**os.environ, "OMP_NUM_THREADS": "1"})
+    deadline = time.time() + 90
+    while not (store.runs_dir.is_dir() and any((store.run_dir(r) / "checkpoint.pt").exists() for r in store.run_ids())):
+        if first.poll() is not None or time.time() > deadline:
+            first.kill()
+            raise AssertionError(f"bc did not reach its first checkpoint: {first.communicate()}")
+        time.sleep(0.01)
+    capsys.readouterr()
+    assert main(cmd[3:] + ["--overwrite"]) == 1
+    err = capsys.readouterr().err
+    assert f"(pid {first.pid}) is running this run; nothing was changed" in err, err
+    _, first_err = first.communicate(timeout=120)
+    assert first.returncode == 0, first_err
+    run_dir = _only_run(store)
+    assert len(list(run_dir.glob("events.out.tfevents.*"))) == 1
+    st = json.loads((run_dir / "status.json").read_text())
+    assert (st["state"], st["starts"], st["pid"]) == ("complete", 1, first.pid)
+    ref = Store(tmp_path / "ref")
+    assert main(cmd[3:-1] + [str(ref.root)]) == 0
+    assert _returns(run_dir) == _returns(_only_run(ref))

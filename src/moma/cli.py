@@ -25,6 +25,7 @@ _REGISTRARS = [
     "moma.tabular.cli",
     "moma.experiments.cli",
     "moma.experiments.train_cli",
+    "moma.results",
     "moma.demo",
 ]
 
