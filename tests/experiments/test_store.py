@@ -69,6 +69,12 @@ def test_sigkill_mid_write_leaves_old_or_new_files_never_half(tmp_path):
         rows = read_metrics(run_dir)
         assert [r["step"] for r in rows] == list(range(len(rows)))
         assert len(rows) >= ckpt["logger"]["jsonl_rows"]
+    # The temporaries of the killed checkpoint writes go at the run's next start.
+    from moma.training.run import RunFolder
+
+    folder = RunFolder.open(run_dir)
+    assert folder.resumed and not list(run_dir.glob(".checkpoint.pt.*.tmp"))
+    folder.close()
 
 
 def test_records_skip_half_written_run_folders(tmp_path):
