@@ -32,7 +32,7 @@ def test_moma_train_writes_a_run_folder(algo, demos, tmp_path):
                  "--steps", "40", "--log-every", "20", "--eval-episodes", "1", "--hidden", "16,16",
                  "--batch-size", "32", "--progress", "false", "--out", str(out)])
     assert code == 0
-    (out,) = (out / "runs").iterdir()  # the store's folder of this run
+    (out,) = [p for p in (out / "runs").iterdir() if p.is_dir()]  # the store's folder of this run (beside it: its lock)
     policy = load_policy(out / "policy.zip")
     assert policy.act(np.zeros(3)).shape == (1,)
     evals = [json.loads(line) for line in (out / "evals.jsonl").read_text().splitlines()]
