@@ -242,3 +242,23 @@ def test_cli_overwrite_is_refused_while_another_process_holds_the_run(tmp_path, 
     assert json.loads((run_dir / "status.json").read_text())["state"] == "complete"
     assert main(cmd + ["--overwrite"]) == 0  # free again: starts over
     assert json.loads((run_dir / "status.json").read_text())["starts"] == 1
+
+
+def test_a_run_log_that_cannot_be_written_is_said_once_in_one_line(tmp_path, capsys):
+    import errno
+
+    from moma.experiments.jobs import _run_log
+
+    log = _run_log(tmp_path, "full-disk")
+    (handler,) = log.handlers
+
+    def full(text):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    handler.stream.write = full
+    for i in range(3):
+        log.info("line %d", i)
+    err = capsys.readouterr().err
+    assert err == f"moma: cannot write {tmp_path / 'log.txt'} (No space left on device); the run's log stops here\n"
+    log.removeHandler(handler)
+    handler.close()

@@ -20,7 +20,9 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from moma.errors import ConfigError
+from moma.logging import METRICS_JSONL
 from moma.training.record import RECORD, checkout_root, read_record, write_record
+from moma.training.run import CONFIG, EVALS
 
 __all__ = ["AddedRecords", "add_records", "default_results_dir", "read_record", "read_records"]
 
@@ -78,7 +80,7 @@ def find_records(path: str | os.PathLike) -> tuple[list[Path], list[Path]]:
 
 
 def _looks_like_a_run(run_dir: Path) -> bool:
-    return any((run_dir / name).exists() for name in ("config.json", "status.json", "evals.jsonl", "metrics.jsonl"))
+    return any((run_dir / name).exists() for name in (CONFIG, EVALS, METRICS_JSONL))
 
 
 def add_records(stores_or_run_dirs: Iterable[str | os.PathLike], out_dir: str | os.PathLike | None = None) -> AddedRecords:

@@ -15,6 +15,7 @@ import dataclasses
 import logging
 import os
 import socket
+import sys
 import time
 import traceback
 from pathlib import Path
@@ -160,11 +161,25 @@ def _final_metrics(result: Any, target: str) -> dict[str, float]:
     return final
 
 
+class _RunLogHandler(logging.FileHandler):
+    """log.txt. A write that fails (a full disk) is said once, in one line, instead of logging's
+    ``--- Logging error ---`` traceback at every record; the run's own error says the rest."""
+
+    said = False
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        if not self.said:
+            self.said = True
+            err = sys.exc_info()[1]
+            print(f"moma: cannot write {self.baseFilename} ({getattr(err, 'strerror', None) or err}); "
+                  "the run's log stops here", file=sys.stderr)
+
+
 def _run_log(run_dir: Path, run_id: str) -> logging.Logger:
     log = logging.getLogger(f"moma.run.{run_id}")
     log.setLevel(logging.INFO)
     log.propagate = False
-    handler = logging.FileHandler(run_dir / S.LOG, encoding="utf-8")
+    handler = _RunLogHandler(run_dir / S.LOG, encoding="utf-8")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
     log.addHandler(handler)
     return log
