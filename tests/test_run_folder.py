@@ -118,6 +118,20 @@ def test_the_runner_takes_the_same_lock(tmp_path):
     assert not (store.run_dir(spec.run_id) / "status.json").exists()  # nothing written, nothing removed
 
 
+def test_a_fresh_start_drops_an_earlier_checkpoint(tmp_path):
+    run_dir = tmp_path / "run"
+    folder = RunFolder.open(run_dir)
+    folder.logger.log(1, {"loss": 1.0})
+    folder.save_checkpoint({"step": 1})
+    folder.close()
+    folder = RunFolder.open(run_dir, resume=False)  # emptied metrics: the old checkpoint must not resume a later start
+    assert not folder.resumed and not (run_dir / "checkpoint.pt").exists()
+    folder.close()
+    folder = RunFolder.open(run_dir)
+    assert not folder.resumed
+    folder.close()
+
+
 # -- temporaries of killed writes -----------------------------------------------------------------
 
 

@@ -228,7 +228,8 @@ class RunFolder:
             if checkpoint is not None:
                 logger = MetricsLogger(run_dir, resume=checkpoint["logger"])
                 truncate_lines(run_dir / EVALS, int(checkpoint["evals"]))
-            else:
+            else:  # afresh: an earlier checkpoint would resume a later start into these emptied files
+                (run_dir / CHECKPOINT).unlink(missing_ok=True)
                 logger = MetricsLogger(run_dir, fresh=True)
                 (run_dir / EVALS).unlink(missing_ok=True)
             folder = cls(run_dir=run_dir, logger=logger, log=log or logging.getLogger("moma.train"), checkpoint=checkpoint, **extra)
