@@ -23,14 +23,26 @@ theme:
         icon: material/brightness-4
         name: light mode
 
-# docs/hooks.py expands `<!-- config-table: moma.algorithms.bc.Config -->` into a table of every
+# docs/hooks.py serves KaTeX (see below) and expands `<!-- config-table: moma.algorithms.bc.Config -->` into a table of every
 # field of that dataclass (name, type, default, help), read from the code at build time.
 hooks:
   - docs/hooks.py
 
-# hooks.py is build code, not a page
+# hooks.py is build code, not a page; tools/ holds the npm packages of the build and of the
+# browser check (KaTeX is copied from there into assets/katex/ by hooks.py)
 exclude_docs: |
   hooks.py
+  tools/
+
+# maths: pymdownx.arithmatex (generic) leaves \( \) and \[ \] in .arithmatex elements, and KaTeX,
+# served from the site itself, renders them (no CDN: the pages work offline)
+extra_css:
+  - assets/katex/katex.min.css
+  - stylesheets/extra.css
+extra_javascript:
+  - assets/katex/katex.min.js
+  - assets/katex/contrib/auto-render.min.js
+  - javascripts/katex.js
 
 plugins:
   - search

@@ -1,4 +1,5 @@
-"""MkDocs hook: tables of a Config dataclass's fields, read from the code at build time.
+"""MkDocs hooks: tables of a Config dataclass's fields, read from the code at build time, and
+KaTeX served from the site itself.
 
 A page writes ``<!-- config-table: moma.algorithms.bc.Config -->`` and gets a markdown table of
 every field of that dataclass: name, type, default and help. The help is the field's
@@ -7,6 +8,11 @@ comment on the field's line or on the lines just above it (the online learners w
 Tables 8 to 10 there). Inherited fields are included, so SQIL's and AdRIL's tables show the SAC
 settings of ``OffPolicyConfig`` too. A dotted path that does not import, or that is not a
 dataclass, fails the build.
+
+KaTeX (its script, stylesheet, fonts, auto-render extension and licence) is copied into the site
+under ``assets/katex/`` from the npm package that ``make docs`` installs into ``docs/tools``
+(``npm ci``), so that the maths renders with no network at view time. Without it the build fails,
+saying how to install it.
 """
 
 from __future__ import annotations
@@ -18,9 +24,16 @@ import re
 import tokenize
 import typing
 from io import StringIO
+from pathlib import Path
+
+from mkdocs.structure.files import File
 
 MARKER = re.compile(r"<!--\s*config-table:\s*([\w.]+)\s*-->")
 _FIELD_LINE = re.compile(r"^\s*(\w+)\s*:")
+KATEX = Path(__file__).resolve().parent / "tools" / "node_modules" / "katex"
+# what the pages load (mkdocs.yml's extra_css and extra_javascript), the fonts katex.min.css names,
+# and the licence that must travel with them
+KATEX_FILES = ("dist/katex.min.js", "dist/katex.min.css", "dist/contrib/auto-render.min.js", "LICENSE")
 
 
 def resolve(path: str):
@@ -91,3 +104,21 @@ def config_table(path: str) -> str:
 
 def on_page_markdown(markdown: str, page, config, files) -> str:  # noqa: ARG001 (MkDocs hook signature)
     return MARKER.sub(lambda m: config_table(m.group(1)), markdown)
+
+
+def katex_files(site_dir: str) -> list[File]:
+    """The KaTeX files the site serves, as MkDocs files under ``assets/katex/``."""
+    if not (KATEX / "dist" / "katex.min.js").is_file():
+        raise FileNotFoundError(f"{KATEX}: KaTeX is not installed; run `make docs` (or `npm ci --prefix docs/tools`)")
+    wanted = [*KATEX_FILES, *(f"dist/fonts/{p.name}" for p in sorted((KATEX / "dist" / "fonts").iterdir()) if p.suffix in (".woff2", ".woff"))]
+    out = []
+    for rel in wanted:
+        dest = "assets/katex/" + rel.removeprefix("dist/")
+        out.append(File(rel, src_dir=str(KATEX), dest_dir=site_dir, use_directory_urls=False, dest_uri=dest))
+    return out
+
+
+def on_files(files, config):  # MkDocs hook signature
+    for f in katex_files(config["site_dir"]):
+        files.append(f)
+    return files

@@ -6,12 +6,14 @@ cache and Minari's dataset folder inside it, and one torch thread. One test per 
 failure names the page and the block number (and the block's line), and running one block alone
 first runs those before it.
 
-Fence words after ``python`` say what a block needs:
+Classes in the fence's attribute list say what a block needs, written as ```` ```python {.api} ````
+(pymdownx.superfences reads the braces as HTML attributes, so the block still renders as code; a
+bare word after ``python`` would not, and the test below refuses one):
 
-- ``python api``: the learner API (``moma.BC``, ``moma.train``, ...); skipped, saying so, while
+- ``{.api}``: the learner API (``moma.BC``, ``moma.train``, ...); skipped, saying so, while
   ``moma`` has no ``BC``. Such blocks sit only in "Usage" sections and in getting-started's first
   training run (checked below), and no other block uses their names.
-- ``python paper``: the paper's released data (``../shared/data/paper-experts``, relative to the
+- ``{.paper}``: the paper's released data (``../shared/data/paper-experts``, relative to the
   repository root); skipped where it is absent. A block that names ``paper-experts`` counts as
   one too (the README cannot carry the word). The working directory is laid out so that the
   relative path resolves: ``<tmp>/work`` with ``<tmp>/shared/data/paper-experts`` beside it.
@@ -35,6 +37,20 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 
 _OPEN = re.compile(r"^(?P<indent>[ \t]*)(?P<fence>`{3,}|~{3,})\s*(?P<info>[^`]*)$")
+# an info string superfences renders: a language, then optionally one {attribute list}
+_INFO = re.compile(r"^(?P<lang>[\w+-]*)\s*(?:\{(?P<attrs>[^{}]*)\})?\s*$")
+
+
+def fence_info(info: str, where: str) -> tuple[str, frozenset[str]]:
+    """The language and the classes of a fence's info string (``python {.api}`` -> python, {api}).
+
+    Anything else after the language (``python api``) makes superfences render the whole block as
+    a paragraph, so it is an error, naming ``where``."""
+    m = _INFO.match(info.strip())
+    if m is None:
+        raise ValueError(f"{where}: fence info {info.strip()!r} does not render as code; write ```python {{.tag}}")
+    attrs = (m.group("attrs") or "").split()
+    return m.group("lang"), frozenset(a[1:] for a in attrs if a.startswith("."))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,7 +72,7 @@ class Block:
 
 
 def extract_blocks(text: str, page: str) -> list[Block]:
-    """The ```python blocks of a markdown text, with their fence words and headings."""
+    """The ```python blocks of a markdown text, with their fence classes and headings."""
     blocks: list[Block] = []
     lines = text.splitlines()
     heading = ""
@@ -70,15 +86,15 @@ def extract_blocks(text: str, page: str) -> list[Block]:
             i += 1
             continue
         fence, indent = m.group("fence"), m.group("indent")
-        words = m.group("info").split()
+        lang, tags = fence_info(m.group("info"), f"{page}, line {i + 1}")
         body: list[str] = []
         j = i + 1
         close = re.compile(rf"^[ \t]*{re.escape(fence[0])}{{{len(fence)},}}\s*$")
         while j < len(lines) and not close.match(lines[j]):
             body.append(lines[j][len(indent):] if lines[j].startswith(indent) else lines[j].lstrip())
             j += 1
-        if words and words[0] == "python":
-            blocks.append(Block(page, len(blocks) + 1, i + 1, "\n".join(body) + "\n", frozenset(words[1:]), heading))
+        if lang == "python":
+            blocks.append(Block(page, len(blocks) + 1, i + 1, "\n".join(body) + "\n", tags, heading))
         i = j + 1
     return blocks
 
@@ -196,21 +212,29 @@ def test_blocks_are_found():
         assert page in by_page, f"{page} has no python block"
 
 
-def test_extract_blocks_reads_fences_words_and_headings():
-    text = "# A\n```python\nx = 1\n```\n## Usage\n````python api\ny = 2\n```\nstill y\n````\n```bash\nls\n```\n  ```python paper\n  z = 3\n  ```\n"
+def test_extract_blocks_reads_fence_classes_and_headings():
+    text = "# A\n```python\nx = 1\n```\n## Usage\n````python {.api}\ny = 2\n```\nstill y\n````\n```bash\nls\n```\n  ```python { .paper }\n  z = 3\n  ```\n"
     blocks = extract_blocks(text, "p.md")
     assert [(b.number, b.heading, sorted(b.tags)) for b in blocks] == [(1, "A", []), (2, "Usage", ["api"]), (3, "Usage", ["paper"])]
     assert blocks[1].code == "y = 2\n```\nstill y\n"
     assert blocks[2].code == "z = 3\n" and blocks[2].needs_paper
 
 
+def test_fence_words_that_break_rendering_are_refused():
+    """A bare word after the language (the old ```python api) renders the block as a paragraph."""
+    with pytest.raises(ValueError, match=r"p.md, line 2: fence info 'python api' does not render"):
+        extract_blocks("x\n```python api\ny = 1\n```\n", "p.md")
+    assert fence_info("python {.api .paper}", "p") == ("python", frozenset({"api", "paper"}))
+    assert fence_info("bash", "p") == ("bash", frozenset())
+
+
 def test_api_blocks_only_in_usage_sections():
-    """``python api`` blocks live in "Usage" sections (and getting-started's first training run),
+    """``{.api}`` blocks live in "Usage" sections (and getting-started's first training run),
     so that every other block runs today."""
     for b in BLOCKS:
         if b.needs_api:
             assert "usage" in b.heading.lower() or (b.page == "docs/getting-started.md" and "first training run" in b.heading.lower()), (
-                f"{b.page}, block {b.number} (line {b.line}) is a python api block under '{b.heading}'"
+                f"{b.page}, block {b.number} (line {b.line}) is a python {{.api}} block under '{b.heading}'"
             )
 
 
