@@ -12,7 +12,8 @@ dataclass, fails the build.
 KaTeX (its script, stylesheet, fonts, auto-render extension and licence) is copied into the site
 under ``assets/katex/`` from the npm package that ``make docs`` installs into ``docs/tools``
 (``npm ci``), so that the maths renders with no network at view time. Without it the build fails,
-saying how to install it.
+saying how to install it (``MOMA_DOCS_WITHOUT_KATEX=1`` builds without it, for a test that reads
+only the pages' text).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import inspect
+import os
 import re
 import tokenize
 import typing
@@ -119,6 +121,8 @@ def katex_files(site_dir: str) -> list[File]:
 
 
 def on_files(files, config):  # MkDocs hook signature
+    if os.environ.get("MOMA_DOCS_WITHOUT_KATEX") == "1":  # a text-only build (tests/test_docs.py)
+        return files
     for f in katex_files(config["site_dir"]):
         files.append(f)
     return files

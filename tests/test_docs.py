@@ -25,9 +25,12 @@ takes well under a minute on two busy cores.
 from __future__ import annotations
 
 import dataclasses
+import html
 import importlib.util
 import os
 import re
+import subprocess
+import sys
 import traceback
 from pathlib import Path
 
@@ -273,3 +276,73 @@ def test_config_table_marker_errors():
     with pytest.raises(ModuleNotFoundError):
         hooks.config_table("moma.nonexistent.Config")
     assert os.path.basename(hooks.__file__) == "hooks.py"
+
+
+# -- the site speaks to users, not of the project's history -------------------------------------
+
+#: What a user's manual must not say: issue numbers, closing notes, the nicknames of the machines
+#: the project ran on, local paths, and lab-note sections.
+HISTORY = (
+    r"\bissues? #?\d+",
+    r"closing notes?",
+    r"\bthe (?:Intel|AMD)\b[\w\s-]{0,20}? machine",
+    r"\b\d-core machine",
+    r"this project's",
+    r"\bNOTES\b",
+    r"/work/",
+    r"/root/",
+    r"/home/",
+    r"Fixed-seed numbers for refactors",
+    r"before the estimates were measured",
+)
+_HISTORY = re.compile("|".join(f"(?:{p})" for p in HISTORY), re.I)
+
+
+def history_in(text: str, where: str) -> list[str]:
+    """Every HISTORY match in a text, as 'where: ...context...'."""
+    return [f"{where}: ...{text[max(0, m.start() - 40):m.end() + 40]}..." for m in _HISTORY.finditer(text)]
+
+
+def site_text(site: Path) -> dict[str, str]:
+    """The text of every page of a built site (tags stripped) and of its search index."""
+    out = {}
+    for path in sorted(site.rglob("*.html")):
+        raw = re.sub(r"<script\b.*?</script>|<style\b.*?</style>", " ", path.read_text(encoding="utf-8"), flags=re.S)
+        out[path.relative_to(site).as_posix()] = re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", " ", raw)))
+    index = site / "search" / "search_index.json"
+    if index.is_file():
+        out["search/search_index.json"] = html.unescape(index.read_text(encoding="utf-8"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def built_site(tmp_path_factory) -> Path:
+    """The site built from this checkout into a temporary folder (text only: no KaTeX needed), or
+    the folder MOMA_DOCS_SITE names (to check a site built elsewhere)."""
+    if os.environ.get("MOMA_DOCS_SITE"):
+        return Path(os.environ["MOMA_DOCS_SITE"])
+    pytest.importorskip("mkdocs")
+    pytest.importorskip("mkdocstrings")
+    site = tmp_path_factory.mktemp("site")
+    env = {**os.environ, "MOMA_DOCS_WITHOUT_KATEX": "1", "NO_MKDOCS_2_WARNING": "1"}
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(site)],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return site
+
+
+def test_history_patterns_match_what_they_are_for():
+    said = ("as issue 18 reads it; the issues' closing notes have the runs; on the Intel machine; "
+            "on the AMD EPYC machine; this project's 2-core machine; (NOTES); /work/venvs/imitation/bin/python")
+    assert len(history_in(said, "x")) == 8
+    assert history_in("on a 2-core AMD EPYC, one thread; a note; issues are welcome; this machine", "x") == []
+
+
+def test_site_and_readme_do_not_speak_of_the_projects_history(built_site):
+    """No page of the built site (the API pages from the docstrings included), nor the README,
+    names an issue, a closing note, a machine's nickname or a local path."""
+    texts = site_text(built_site)
+    assert "index.html" in texts and "api/tabular/index.html" in texts, sorted(texts)[:5]
+    hits = [h for where, text in texts.items() for h in history_in(text, where)]
+    hits += history_in((ROOT / "README.md").read_text(encoding="utf-8"), "README.md")
+    assert not hits, f"{len(hits)} passages speak of the project's history:\n" + "\n".join(hits[:40])

@@ -1,4 +1,4 @@
-"""How many CPU threads moma's torch uses: the one place for the default (issue 19).
+"""How many CPU threads moma's torch uses: the one place for the default.
 
 PyTorch's CPU kernels run one OpenMP thread per core by default, and OpenMP's idle threads spin
 while they wait for the next parallel region. When another process holds a core (a second seed

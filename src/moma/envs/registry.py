@@ -22,7 +22,7 @@ class EnvInfo:
     env_id: str
     description: str
     family: str  # "pybullet", "box2d", "classic", "moma"
-    expert_return: float | None = None  # the paper's expert (NOTES.md, paper-experts README)
+    expert_return: float | None = None  # the paper's expert (the README of the paper's data)
     paper_folder: str | None = None  # folder in ../shared/data/paper-experts
     paper_expert_file: str | None = None
     preset: str | None = None  # moma.experts.presets name

@@ -33,7 +33,7 @@ PAPER_DATA = str(paper_experts_dir() or "../shared/data/paper-experts")
 HALF_CHEETAH, ANT = "HalfCheetahBulletEnv-v0", "AntBulletEnv-v0"
 LUNAR_LANDER, FOREST = "moma/LunarLanderTruncated-v3", "moma/Forest-v0"
 
-#: The experts' returns (the dashed lines): README of the paper's data, NOTES.md.
+#: The experts' returns (the dashed lines): from the README of the paper's data.
 EXPERT = {HALF_CHEETAH: 2154.0, ANT: 2585.0, LUNAR_LANDER: 279.0, FOREST: 65.0}
 
 #: Config overrides of the quick scale, per algorithm (field names of its Config).

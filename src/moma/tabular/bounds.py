@@ -1,7 +1,7 @@
 """The bounds experiment: the largest imitation gap of learners that match moments to eps.
 
 For a moment class F with payoff scale k = 2B (``payoffs.payoff_scale``), pi <- Psi{eps}(U_j)
-means sup_f U_j(pi, f) <= k eps (NOTES.md). We compute
+means sup_f U_j(pi, f) <= k eps (the docs' Concepts page). We compute
 
     worst_gap(eps) = max { J(pi_E) - J(pi) : sup_{f in F} U_j(pi, f) <= k eps }
 
@@ -512,7 +512,7 @@ class BoundsRunConfig:
     horizon: int = 20
     """The horizon T of the construction."""
     eps: float = 0.001
-    """Equilibrium accuracy: learners with sup_f U_j <= k eps (NOTES.md's Psi{eps})."""
+    """Equilibrium accuracy: learners with sup_f U_j <= k eps (the paper's Psi{eps})."""
     H: int = 2
     """Recovery length, for the "recoverable" construction."""
 

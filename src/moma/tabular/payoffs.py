@@ -10,14 +10,14 @@ Every payoff is linear in f, so we compute it once as a *moment vector* M of sha
 - U_2, off-policy Q:    M_2[t, s, a] = d^E_t(s) (pi_t(a|s) - pi_E,t(a|s)) / T
 - U_3, on-policy Q:     M_3[t, s, a] = (rho^pi_t(s, a) - d^pi_t(s) pi_E,t(a|s)) / T
 
-These are the NOTES.md payoffs. By the performance-difference lemma (PDL)
+These are the payoffs of the docs' Concepts page (the paper's Table 1). By the performance-difference lemma (PDL)
 J(pi_E) - J(pi) = T U_1(pi, -r) = T U_2(pi, -Q^pi) = T U_3(pi, -Q^E), which is what every upper
 bound of Table 1 rests on.
 
 Which moments depend on t. The reward r(s, a) is stationary, so U_1's class is stationary by
 default (the paper's F: S x A -> [-1, 1]). The Q-functions that the PDL puts into U_2 and U_3 are
 Q_t, which depend on t in a finite-horizon MDP, so their classes are non-stationary by default
-(f_t: S x A -> [-B, B] with B = T, NOTES.md). Every class here can be switched either way.
+(f_t: S x A -> [-B, B] with B = T, since |Q_t| <= T when |r| <= 1). Every class here can be switched either way.
 Appendix E.1 (Lemma 9) needs non-stationary reward-payoff moments too, for the same reason.
 
 A sup over a class of a linear function is its support function: the dual norm of M for box
@@ -104,7 +104,7 @@ def linear_class(features, bound: float = 1.0, constraint: Constraint = "box",
 
 
 def default_class(j: int, mdp: TabularMDP) -> MomentClass:
-    """The classes of NOTES.md: reward moments stationary in [-1, 1]; Q moments per step in
+    """The default classes: reward moments stationary in [-1, 1]; Q moments per step in
     [-T, T] (they must contain Q_t^pi or Q_t^E, which have |Q_t| <= T when |r| <= 1)."""
     j = check_moment(j)
     if j == 1:
@@ -114,7 +114,7 @@ def default_class(j: int, mdp: TabularMDP) -> MomentClass:
 
 def payoff_scale(cls: MomentClass) -> float:
     """k: sup |U_j| over all policies and f of a box class, 2B (each step's moment vector has
-    L1 norm at most 2 / T). Psi{eps}(U_j) returns a k eps-approximate equilibrium (NOTES.md)."""
+    L1 norm at most 2 / T). Psi{eps}(U_j) returns a k eps-approximate equilibrium."""
     return 2.0 * cls.bound
 
 
@@ -152,7 +152,7 @@ def payoff(j: int, mdp: TabularMDP, pi, pi_E, f) -> float:
 
 
 def payoff_reference(j: int, mdp: TabularMDP, pi, pi_E, f) -> float:
-    """U_j(pi, f) written the way NOTES.md writes it, as expectations (a check on moment_vector)."""
+    """U_j(pi, f) written as expectations, as the Concepts page writes it (a check on moment_vector)."""
     j = check_moment(j)
     pi, pi_E = as_policy(pi, mdp), as_policy(pi_E, mdp, "pi_E")
     f = as_moment(f, mdp)
