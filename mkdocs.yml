@@ -89,6 +89,7 @@ markdown_extensions:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Coming from imitation or SB3: coming-from.md
   - Concepts: concepts.md
   - Algorithms:
       - Behavioural cloning: algorithms/bc.md

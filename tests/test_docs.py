@@ -286,9 +286,9 @@ HISTORY = (
     r"\bissues? #?\d+",
     r"closing notes?",
     r"\bthe (?:Intel|AMD)\b[\w\s-]{0,20}? machine",
-    r"\b\d-core machine",
+    r"\b(?:this|the) \d-core machine",
     r"this project's",
-    r"\bNOTES\b",
+    r"(?-i:\bNOTES\b)",
     r"/work/",
     r"/root/",
     r"/home/",
@@ -332,10 +332,15 @@ def built_site(tmp_path_factory) -> Path:
 
 
 def test_history_patterns_match_what_they_are_for():
-    said = ("as issue 18 reads it; the issues' closing notes have the runs; on the Intel machine; "
-            "on the AMD EPYC machine; this project's 2-core machine; (NOTES); /work/venvs/imitation/bin/python")
-    assert len(history_in(said, "x")) == 8
-    assert history_in("on a 2-core AMD EPYC, one thread; a note; issues are welcome; this machine", "x") == []
+    for said in ("as issue 18 reads them", "issue #18 tracks them", "the issues' closing notes have the runs",
+                 "on the Intel machine", "on the Intel Xeon machine (AVX-512)", "the AMD EPYC machine of seeds 0-3",
+                 "on this project's 2-core machine", "one core of the 2-core machine", "in the authors' runs (NOTES)",
+                 "the NOTES.md payoffs", "--imitation-python /work/venvs/imitation/bin/python", "into /root/.cache",
+                 "## Fixed-seed numbers for refactors", "2 h 30 min before the estimates were measured"):
+        assert len(history_in(said, "x")) == 1, said
+    for fine in ("on a 2-core AMD EPYC", "on an Intel Xeon (AVX-512, AMX)", "B.3 notes that", "issues are welcome",
+                 "on this machine", "a loaded 2-core machine", "the paper's Table 1"):
+        assert history_in(fine, "x") == [], fine
 
 
 def test_site_and_readme_do_not_speak_of_the_projects_history(built_site):
