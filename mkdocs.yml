@@ -82,7 +82,8 @@ markdown_extensions:
   - pymdownx.arithmatex:
       generic: true
   - pymdownx.details
-  - pymdownx.highlight
+  - pymdownx.highlight:
+      pygments_lang_class: true   # language-bash etc. on each block (docs/stylesheets/extra.css)
   - pymdownx.inlinehilite
   - pymdownx.superfences
 

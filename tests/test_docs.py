@@ -103,7 +103,8 @@ def extract_blocks(text: str, page: str) -> list[Block]:
 
 
 def pages() -> list[Path]:
-    return [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
+    """README.md and the site's pages (not docs/tools/, the build's npm packages and their READMEs)."""
+    return [ROOT / "README.md", *sorted(p for p in DOCS.rglob("*.md") if "tools" not in p.relative_to(DOCS).parts)]
 
 
 def all_blocks() -> list[Block]:
@@ -211,8 +212,9 @@ def test_block_runs(block: Block, tmp_path_factory, monkeypatch):
 def test_blocks_are_found():
     """The parser sees the pages' blocks (a regression here would make the test above vacuous)."""
     by_page = {b.page for b in BLOCKS}
-    for page in ("docs/tabular.md", "docs/concepts.md", "docs/experiments.md", "docs/getting-started.md"):
+    for page in ("docs/tabular.md", "docs/concepts.md", "docs/experiments.md", "docs/getting-started.md", "docs/index.md", "docs/coming-from.md"):
         assert page in by_page, f"{page} has no python block"
+    assert not [p for p in by_page if "node_modules" in p]
 
 
 def test_extract_blocks_reads_fence_classes_and_headings():
