@@ -41,6 +41,7 @@ $(VENV)/.docs-installed: $(BIN)/moma
 # Chromium and downloads no browser), at the versions docs/tools/package-lock.json pins.
 DOCS_TOOLS := docs/tools
 $(DOCS_TOOLS)/node_modules/.installed: $(DOCS_TOOLS)/package.json $(DOCS_TOOLS)/package-lock.json
+	@command -v npm >/dev/null || { echo "make docs needs Node.js 20 or later with npm (KaTeX and the browser check come from npm)"; exit 1; }
 	npm ci --prefix $(DOCS_TOOLS) --no-audit --no-fund --loglevel=error
 	touch $@
 

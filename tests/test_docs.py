@@ -29,6 +29,7 @@ import html
 import importlib.util
 import os
 import re
+import shutil
 import subprocess
 import sys
 import traceback
@@ -353,3 +354,49 @@ def test_site_and_readme_do_not_speak_of_the_projects_history(built_site):
     hits = [h for where, text in texts.items() for h in history_in(text, where)]
     hits += history_in((ROOT / "README.md").read_text(encoding="utf-8"), "README.md")
     assert not hits, f"{len(hits)} passages speak of the project's history:\n" + "\n".join(hits[:40])
+
+
+# -- the browser check (docs/tools/check.mjs, `make docs-check`) catches each failure class -----
+
+CHECK = DOCS / "tools" / "check.mjs"
+CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
+
+_BROKEN_PAGE = """<!doctype html><html><head><meta charset="utf-8"></head><body><article>
+<p>```python api from moma import BC</p>
+<p>\\[ \\sup_f U(\\pi, f) \\]</p>
+<span class="katex-error" title="ParseError: KaTeX parse error">\\frac{</span>
+<img src="missing.png" alt="a figure">
+<img src="http://example.invalid/remote.png" alt="from elsewhere">
+<script>console.error("boom")</script>
+<pre><code>print("a code block may show \\( and $$")</code></pre>
+</article></body></html>"""
+_CLEAN_PAGE = """<!doctype html><html><head><meta charset="utf-8"></head><body><article>
+<p>Nothing wrong here.</p><pre><code>x = "\\("</code></pre></article></body></html>"""
+
+
+def _run_check(site: Path, tmp_path: Path) -> subprocess.CompletedProcess:
+    if not (shutil.which("node") and (DOCS / "tools" / "node_modules" / "playwright-core").is_dir() and os.access(CHROMIUM, os.X_OK)):
+        pytest.skip("the browser check needs node, `npm ci --prefix docs/tools` and Chromium (make docs-check installs them)")
+    return subprocess.run(["node", str(CHECK), str(site), str(tmp_path / "shots")], capture_output=True, text=True, timeout=180)
+
+
+def test_browser_check_reports_every_failure_class(tmp_path):
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "index.html").write_text(_BROKEN_PAGE, encoding="utf-8")
+    done = _run_check(site, tmp_path)
+    assert done.returncode == 1, done.stdout + done.stderr
+    summary = next(line for line in done.stdout.splitlines() if line.startswith("docs-check: 1 pages;"))
+    for name, count in (("backticks", 1), ("raw-maths", 1), ("maths-error", 1), ("broken-image", 2), ("external", 1)):
+        assert f"{name} {count} on 1 pages" in summary, summary
+    assert "console-error 0 " not in summary, summary  # the script's error and the failed loads
+    assert (tmp_path / "shots" / "home.png").is_file()
+
+
+def test_browser_check_passes_a_clean_page(tmp_path):
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "index.html").write_text(_CLEAN_PAGE, encoding="utf-8")
+    done = _run_check(site, tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "docs-check: passed" in done.stdout

@@ -116,7 +116,7 @@ async function main() {
       await page.route("**/*", (route) => {
         const url = route.request().url();
         if (url.startsWith(base) || url.startsWith("data:")) return route.continue();
-        found["external"].push(url.slice(0, 120));
+        if (!found["external"].includes(url.slice(0, 120))) found["external"].push(url.slice(0, 120));
         return route.abort();
       });
       await page.goto(base + rel, { waitUntil: "networkidle" });
