@@ -18,8 +18,13 @@ bare word after ``python`` would not, and the test below refuses one):
   one too (the README cannot carry the word). The working directory is laid out so that the
   relative path resolves: ``<tmp>/work`` with ``<tmp>/shared/data/paper-experts`` beside it.
 
-Other fenced blocks (bash, text, ...) are not run. The examples use tiny budgets: the whole file
-takes well under a minute on two busy cores.
+Other fenced blocks (bash, text, ...) are not run. The examples use tiny budgets.
+
+Below them: the built site (from a text-only build into a temporary folder) and the README are
+grepped for what a user's manual must not say (issue numbers, closing notes, machine nicknames,
+local paths); the browser check of ``make docs-check`` (docs/tools/check.mjs) is run on a page
+with each failure class and on a clean one, where node, its npm packages and Chromium are there;
+and KaTeX is checked to be served from the site.
 """
 
 from __future__ import annotations
@@ -400,3 +405,27 @@ def test_browser_check_passes_a_clean_page(tmp_path):
     done = _run_check(site, tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "docs-check: passed" in done.stdout
+
+
+def test_katex_is_served_from_the_site(tmp_path, monkeypatch):
+    """The hook copies KaTeX's script, stylesheet, fonts and licence under assets/katex/, and fails
+    the build, saying how to install it, when the npm package is missing."""
+    hooks = _hooks()
+    monkeypatch.setattr(hooks, "KATEX", tmp_path / "katex")
+    with pytest.raises(FileNotFoundError, match=r"KaTeX is not installed; run `make docs`"):
+        hooks.katex_files(str(tmp_path / "site"))
+    dist = tmp_path / "katex" / "dist"
+    (dist / "contrib").mkdir(parents=True)
+    (dist / "fonts").mkdir()
+    for name in ("katex.min.js", "katex.min.css", "contrib/auto-render.min.js", "fonts/KaTeX_Main-Regular.woff2",
+                 "fonts/KaTeX_Main-Regular.ttf"):
+        (dist / name).write_text("x")
+    (tmp_path / "katex" / "LICENSE").write_text("MIT")
+    served = sorted(f.dest_uri for f in hooks.katex_files(str(tmp_path / "site")))
+    assert served == ["assets/katex/LICENSE", "assets/katex/contrib/auto-render.min.js", "assets/katex/fonts/KaTeX_Main-Regular.woff2",
+                      "assets/katex/katex.min.css", "assets/katex/katex.min.js"]
+    config = (ROOT / "mkdocs.yml").read_text(encoding="utf-8")
+    for uri in ("assets/katex/katex.min.js", "assets/katex/contrib/auto-render.min.js", "assets/katex/katex.min.css"):
+        assert f"  - {uri}\n" in config, uri
+    assets = config.split("extra_css:")[1].split("markdown_extensions:")[0]
+    assert "http" not in assets and "//" not in assets, assets
