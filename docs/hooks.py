@@ -19,6 +19,7 @@ only the pages' text).
 from __future__ import annotations
 
 import dataclasses
+import html
 import importlib
 import inspect
 import os
@@ -84,6 +85,12 @@ def _cell(text: str) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 
 
+def _code_cell(text: str) -> str:
+    """Code in a table cell: an HTML code element whose | is an entity, so that neither the table
+    splits there nor a backslash shows (a backtick span in a table cell keeps the escape's \\)."""
+    return "<code>" + html.escape(str(text).replace("\n", " ")).replace("|", "&#124;") + "</code>"
+
+
 def config_table(path: str) -> str:
     """The markdown table of the dataclass at ``path``."""
     cls = resolve(path)
@@ -100,7 +107,7 @@ def config_table(path: str) -> str:
         else:
             default = "(required)"
         help_text = f.metadata.get("help") or comments.get(f.name, "")
-        rows.append(f"| `{f.name}` | `{_cell(_type_name(hints.get(f.name, f.type)))}` | `{_cell(default)}` | {_cell(help_text)} |")
+        rows.append(f"| `{f.name}` | {_code_cell(_type_name(hints.get(f.name, f.type)))} | {_code_cell(default)} | {_cell(help_text)} |")
     return "\n".join(rows)
 
 

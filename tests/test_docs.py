@@ -429,3 +429,10 @@ def test_katex_is_served_from_the_site(tmp_path, monkeypatch):
         assert f"  - {uri}\n" in config, uri
     assets = config.split("extra_css:")[1].split("markdown_extensions:")[0]
     assert "http" not in assets and "//" not in assets, assets
+
+
+def test_config_table_types_with_a_union_render_without_a_backslash():
+    r"""`int | None` in a table cell: a backtick span would show the escape (`int \| None`)."""
+    row = next(r for r in _hooks().config_table("moma.algorithms.adril.Config").splitlines() if r.startswith("| `restart_every` |"))
+    assert "| <code>int &#124; None</code> | <code>1250</code> |" in row, row
+    assert "\\" not in row.split(" | ")[1]
