@@ -369,6 +369,7 @@ CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 _BROKEN_PAGE = """<!doctype html><html><head><meta charset="utf-8"></head><body><article>
 <p>```python api from moma import BC</p>
 <p>\\[ \\sup_f U(\\pi, f) \\]</p>
+<div class="arithmatex">E = m</div>
 <span class="katex-error" title="ParseError: KaTeX parse error">\\frac{</span>
 <img src="missing.png" alt="a figure">
 <img src="http://example.invalid/remote.png" alt="from elsewhere">
@@ -391,8 +392,8 @@ def test_browser_check_reports_every_failure_class(tmp_path):
     (site / "index.html").write_text(_BROKEN_PAGE, encoding="utf-8")
     done = _run_check(site, tmp_path)
     assert done.returncode == 1, done.stdout + done.stderr
-    summary = next(line for line in done.stdout.splitlines() if line.startswith("docs-check: 1 pages;"))
-    for name, count in (("backticks", 1), ("raw-maths", 1), ("maths-error", 1), ("broken-image", 2), ("external", 1)):
+    summary = next(line for line in done.stdout.splitlines() if line.startswith("docs-check: 1 pages,"))
+    for name, count in (("backticks", 1), ("raw-maths", 2), ("maths-error", 1), ("broken-image", 2), ("external", 1)):
         assert f"{name} {count} on 1 pages" in summary, summary
     assert "console-error 0 " not in summary, summary  # the script's error and the failed loads
     assert (tmp_path / "shots" / "home.png").is_file()

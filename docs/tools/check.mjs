@@ -70,6 +70,11 @@ async function inspect() {
   for (const img of document.images) {
     if (img.naturalWidth === 0) found["broken-image"].push(img.getAttribute("src"));
   }
+  // an arithmatex element KaTeX did not turn into maths (whatever its text shows)
+  for (const el of document.querySelectorAll(".arithmatex")) {
+    if (!el.querySelector(".katex, mjx-container")) found["raw-maths"].push(el.textContent.slice(0, 60));
+  }
+  found.equations = document.querySelectorAll(".arithmatex .katex, .arithmatex mjx-container").length;
   for (const el of document.querySelectorAll(".katex-error, mjx-merror")) {
     found["maths-error"].push((el.getAttribute("title") || el.textContent).slice(0, 80));
   }
@@ -107,6 +112,7 @@ async function main() {
   });
   const totals = Object.fromEntries(CLASSES.map((c) => [c, 0]));
   const pagesWith = Object.fromEntries(CLASSES.map((c) => [c, 0]));
+  let equations = 0;
   try {
     for (const rel of pages) {
       const page = await context.newPage();
@@ -122,6 +128,8 @@ async function main() {
       await page.goto(base + rel, { waitUntil: "networkidle" });
       await page.evaluate(() => document.fonts.ready);
       const seen = await page.evaluate(inspect);
+      equations += seen.equations;
+      delete seen.equations;
       for (const [c, items] of Object.entries(seen)) found[c].push(...items);
       if (SCREENSHOTS[rel]) await page.screenshot({ path: path.join(SHOTS, SCREENSHOTS[rel]), fullPage: true });
       await page.close();
@@ -138,7 +146,7 @@ async function main() {
     fs.rmSync(profile, { recursive: true, force: true });
   }
   const failed = CLASSES.filter((c) => totals[c] > 0);
-  console.log(`docs-check: ${pages.length} pages; ` + CLASSES.map((c) => `${c} ${totals[c]} on ${pagesWith[c]} pages`).join(", "));
+  console.log(`docs-check: ${pages.length} pages, ${equations} equations rendered; ` + CLASSES.map((c) => `${c} ${totals[c]} on ${pagesWith[c]} pages`).join(", "));
   console.log(`docs-check: screenshots in ${path.relative(process.cwd(), SHOTS) || "."}/: ${Object.values(SCREENSHOTS).join(", ")}`);
   if (failed.length) {
     console.log(`docs-check: FAILED (${failed.join(", ")})`);
