@@ -1,4 +1,5 @@
-"""MkDocs hook: tables of a Config dataclass's fields, read from the code at build time.
+"""MkDocs hooks: tables of a Config dataclass's fields, read from the code at build time, and
+KaTeX served from the site itself.
 
 A page writes ``<!-- config-table: moma.algorithms.bc.Config -->`` and gets a markdown table of
 every field of that dataclass: name, type, default and help. The help is the field's
@@ -7,20 +8,35 @@ comment on the field's line or on the lines just above it (the online learners w
 Tables 8 to 10 there). Inherited fields are included, so SQIL's and AdRIL's tables show the SAC
 settings of ``OffPolicyConfig`` too. A dotted path that does not import, or that is not a
 dataclass, fails the build.
+
+KaTeX (its script, stylesheet, fonts, auto-render extension and licence) is copied into the site
+under ``assets/katex/`` from the npm package that ``make docs`` installs into ``docs/tools``
+(``npm ci``), so that the maths renders with no network at view time. Without it the build fails,
+saying how to install it (``MOMA_DOCS_WITHOUT_KATEX=1`` builds without it, for a test that reads
+only the pages' text).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import html
 import importlib
 import inspect
+import os
 import re
 import tokenize
 import typing
 from io import StringIO
+from pathlib import Path
+
+from mkdocs.structure.files import File
 
 MARKER = re.compile(r"<!--\s*config-table:\s*([\w.]+)\s*-->")
 _FIELD_LINE = re.compile(r"^\s*(\w+)\s*:")
+KATEX = Path(__file__).resolve().parent / "tools" / "node_modules" / "katex"
+# what the pages load (mkdocs.yml's extra_css and extra_javascript), the fonts katex.min.css names,
+# and the licence that must travel with them
+KATEX_FILES = ("dist/katex.min.js", "dist/katex.min.css", "dist/contrib/auto-render.min.js", "LICENSE")
 
 
 def resolve(path: str):
@@ -69,6 +85,12 @@ def _cell(text: str) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 
 
+def _code_cell(text: str) -> str:
+    """Code in a table cell: an HTML code element whose | is an entity, so that neither the table
+    splits there nor a backslash shows (a backtick span in a table cell keeps the escape's \\)."""
+    return "<code>" + html.escape(str(text).replace("\n", " ")).replace("|", "&#124;") + "</code>"
+
+
 def config_table(path: str) -> str:
     """The markdown table of the dataclass at ``path``."""
     cls = resolve(path)
@@ -85,9 +107,29 @@ def config_table(path: str) -> str:
         else:
             default = "(required)"
         help_text = f.metadata.get("help") or comments.get(f.name, "")
-        rows.append(f"| `{f.name}` | `{_cell(_type_name(hints.get(f.name, f.type)))}` | `{_cell(default)}` | {_cell(help_text)} |")
+        rows.append(f"| `{f.name}` | {_code_cell(_type_name(hints.get(f.name, f.type)))} | {_code_cell(default)} | {_cell(help_text)} |")
     return "\n".join(rows)
 
 
 def on_page_markdown(markdown: str, page, config, files) -> str:  # noqa: ARG001 (MkDocs hook signature)
     return MARKER.sub(lambda m: config_table(m.group(1)), markdown)
+
+
+def katex_files(site_dir: str) -> list[File]:
+    """The KaTeX files the site serves, as MkDocs files under ``assets/katex/``."""
+    if not (KATEX / "dist" / "katex.min.js").is_file():
+        raise FileNotFoundError(f"{KATEX}: KaTeX is not installed; run `make docs` (or `npm ci --prefix docs/tools`)")
+    wanted = [*KATEX_FILES, *(f"dist/fonts/{p.name}" for p in sorted((KATEX / "dist" / "fonts").iterdir()) if p.suffix in (".woff2", ".woff"))]
+    out = []
+    for rel in wanted:
+        dest = "assets/katex/" + rel.removeprefix("dist/")
+        out.append(File(rel, src_dir=str(KATEX), dest_dir=site_dir, use_directory_urls=False, dest_uri=dest))
+    return out
+
+
+def on_files(files, config):  # MkDocs hook signature
+    if os.environ.get("MOMA_DOCS_WITHOUT_KATEX") == "1":  # a text-only build (tests/test_docs.py)
+        return files
+    for f in katex_files(config["site_dir"]):
+        files.append(f)
+    return files

@@ -6,26 +6,37 @@ cache and Minari's dataset folder inside it, and one torch thread. One test per 
 failure names the page and the block number (and the block's line), and running one block alone
 first runs those before it.
 
-Fence words after ``python`` say what a block needs:
+Classes in the fence's attribute list say what a block needs, written as ```` ```python {.api} ````
+(pymdownx.superfences reads the braces as HTML attributes, so the block still renders as code; a
+bare word after ``python`` would not, and the test below refuses one):
 
-- ``python api``: the learner API (``moma.BC``, ``moma.train``, ...); skipped, saying so, while
+- ``{.api}``: the learner API (``moma.BC``, ``moma.train``, ...); skipped, saying so, while
   ``moma`` has no ``BC``. Such blocks sit only in "Usage" sections and in getting-started's first
   training run (checked below), and no other block uses their names.
-- ``python paper``: the paper's released data (``../shared/data/paper-experts``, relative to the
+- ``{.paper}``: the paper's released data (``../shared/data/paper-experts``, relative to the
   repository root); skipped where it is absent. A block that names ``paper-experts`` counts as
   one too (the README cannot carry the word). The working directory is laid out so that the
   relative path resolves: ``<tmp>/work`` with ``<tmp>/shared/data/paper-experts`` beside it.
 
-Other fenced blocks (bash, text, ...) are not run. The examples use tiny budgets: the whole file
-takes well under a minute on two busy cores.
+Other fenced blocks (bash, text, ...) are not run. The examples use tiny budgets.
+
+Below them: the built site (from a text-only build into a temporary folder) and the README are
+grepped for what a user's manual must not say (issue numbers, closing notes, machine nicknames,
+local paths); the browser check of ``make docs-check`` (docs/tools/check.mjs) is run on a page
+with each failure class and on a clean one, where node, its npm packages and Chromium are there;
+and KaTeX is checked to be served from the site.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import html
 import importlib.util
 import os
 import re
+import shutil
+import subprocess
+import sys
 import traceback
 from pathlib import Path
 
@@ -35,6 +46,20 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 
 _OPEN = re.compile(r"^(?P<indent>[ \t]*)(?P<fence>`{3,}|~{3,})\s*(?P<info>[^`]*)$")
+# an info string superfences renders: a language, then optionally one {attribute list}
+_INFO = re.compile(r"^(?P<lang>[\w+-]*)\s*(?:\{(?P<attrs>[^{}]*)\})?\s*$")
+
+
+def fence_info(info: str, where: str) -> tuple[str, frozenset[str]]:
+    """The language and the classes of a fence's info string (``python {.api}`` -> python, {api}).
+
+    Anything else after the language (``python api``) makes superfences render the whole block as
+    a paragraph, so it is an error, naming ``where``."""
+    m = _INFO.match(info.strip())
+    if m is None:
+        raise ValueError(f"{where}: fence info {info.strip()!r} does not render as code; write ```python {{.tag}}")
+    attrs = (m.group("attrs") or "").split()
+    return m.group("lang"), frozenset(a[1:] for a in attrs if a.startswith("."))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,7 +81,7 @@ class Block:
 
 
 def extract_blocks(text: str, page: str) -> list[Block]:
-    """The ```python blocks of a markdown text, with their fence words and headings."""
+    """The ```python blocks of a markdown text, with their fence classes and headings."""
     blocks: list[Block] = []
     lines = text.splitlines()
     heading = ""
@@ -70,21 +95,22 @@ def extract_blocks(text: str, page: str) -> list[Block]:
             i += 1
             continue
         fence, indent = m.group("fence"), m.group("indent")
-        words = m.group("info").split()
+        lang, tags = fence_info(m.group("info"), f"{page}, line {i + 1}")
         body: list[str] = []
         j = i + 1
         close = re.compile(rf"^[ \t]*{re.escape(fence[0])}{{{len(fence)},}}\s*$")
         while j < len(lines) and not close.match(lines[j]):
             body.append(lines[j][len(indent):] if lines[j].startswith(indent) else lines[j].lstrip())
             j += 1
-        if words and words[0] == "python":
-            blocks.append(Block(page, len(blocks) + 1, i + 1, "\n".join(body) + "\n", frozenset(words[1:]), heading))
+        if lang == "python":
+            blocks.append(Block(page, len(blocks) + 1, i + 1, "\n".join(body) + "\n", tags, heading))
         i = j + 1
     return blocks
 
 
 def pages() -> list[Path]:
-    return [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
+    """README.md and the site's pages (not docs/tools/, the build's npm packages and their READMEs)."""
+    return [ROOT / "README.md", *sorted(p for p in DOCS.rglob("*.md") if "tools" not in p.relative_to(DOCS).parts)]
 
 
 def all_blocks() -> list[Block]:
@@ -192,25 +218,34 @@ def test_block_runs(block: Block, tmp_path_factory, monkeypatch):
 def test_blocks_are_found():
     """The parser sees the pages' blocks (a regression here would make the test above vacuous)."""
     by_page = {b.page for b in BLOCKS}
-    for page in ("docs/tabular.md", "docs/concepts.md", "docs/experiments.md", "docs/getting-started.md"):
+    for page in ("docs/tabular.md", "docs/concepts.md", "docs/experiments.md", "docs/getting-started.md", "docs/index.md", "docs/coming-from.md"):
         assert page in by_page, f"{page} has no python block"
+    assert not [p for p in by_page if "node_modules" in p]
 
 
-def test_extract_blocks_reads_fences_words_and_headings():
-    text = "# A\n```python\nx = 1\n```\n## Usage\n````python api\ny = 2\n```\nstill y\n````\n```bash\nls\n```\n  ```python paper\n  z = 3\n  ```\n"
+def test_extract_blocks_reads_fence_classes_and_headings():
+    text = "# A\n```python\nx = 1\n```\n## Usage\n````python {.api}\ny = 2\n```\nstill y\n````\n```bash\nls\n```\n  ```python { .paper }\n  z = 3\n  ```\n"
     blocks = extract_blocks(text, "p.md")
     assert [(b.number, b.heading, sorted(b.tags)) for b in blocks] == [(1, "A", []), (2, "Usage", ["api"]), (3, "Usage", ["paper"])]
     assert blocks[1].code == "y = 2\n```\nstill y\n"
     assert blocks[2].code == "z = 3\n" and blocks[2].needs_paper
 
 
+def test_fence_words_that_break_rendering_are_refused():
+    """A bare word after the language (the old ```python api) renders the block as a paragraph."""
+    with pytest.raises(ValueError, match=r"p.md, line 2: fence info 'python api' does not render"):
+        extract_blocks("x\n```python api\ny = 1\n```\n", "p.md")
+    assert fence_info("python {.api .paper}", "p") == ("python", frozenset({"api", "paper"}))
+    assert fence_info("bash", "p") == ("bash", frozenset())
+
+
 def test_api_blocks_only_in_usage_sections():
-    """``python api`` blocks live in "Usage" sections (and getting-started's first training run),
+    """``{.api}`` blocks live in "Usage" sections (and getting-started's first training run),
     so that every other block runs today."""
     for b in BLOCKS:
         if b.needs_api:
             assert "usage" in b.heading.lower() or (b.page == "docs/getting-started.md" and "first training run" in b.heading.lower()), (
-                f"{b.page}, block {b.number} (line {b.line}) is a python api block under '{b.heading}'"
+                f"{b.page}, block {b.number} (line {b.line}) is a python {{.api}} block under '{b.heading}'"
             )
 
 
@@ -249,3 +284,156 @@ def test_config_table_marker_errors():
     with pytest.raises(ModuleNotFoundError):
         hooks.config_table("moma.nonexistent.Config")
     assert os.path.basename(hooks.__file__) == "hooks.py"
+
+
+# -- the site speaks to users, not of the project's history -------------------------------------
+
+#: What a user's manual must not say: issue numbers, closing notes, the nicknames of the machines
+#: the project ran on, local paths, and lab-note sections.
+HISTORY = (
+    r"\bissues? #?\d+",
+    r"closing notes?",
+    r"\bthe (?:Intel|AMD)\b[\w\s-]{0,20}? machine",
+    r"\b(?:this|the) \d-core machine",
+    r"this project's",
+    r"(?-i:\bNOTES\b)",
+    r"/work/",
+    r"/root/",
+    r"/home/",
+    r"Fixed-seed numbers for refactors",
+    r"before the estimates were measured",
+)
+_HISTORY = re.compile("|".join(f"(?:{p})" for p in HISTORY), re.I)
+
+
+def history_in(text: str, where: str) -> list[str]:
+    """Every HISTORY match in a text, as 'where: ...context...'."""
+    return [f"{where}: ...{text[max(0, m.start() - 40):m.end() + 40]}..." for m in _HISTORY.finditer(text)]
+
+
+def site_text(site: Path) -> dict[str, str]:
+    """The text of every page of a built site (tags stripped) and of its search index."""
+    out = {}
+    for path in sorted(site.rglob("*.html")):
+        raw = re.sub(r"<script\b.*?</script>|<style\b.*?</style>", " ", path.read_text(encoding="utf-8"), flags=re.S)
+        out[path.relative_to(site).as_posix()] = re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", " ", raw)))
+    index = site / "search" / "search_index.json"
+    if index.is_file():
+        out["search/search_index.json"] = html.unescape(index.read_text(encoding="utf-8"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def built_site(tmp_path_factory) -> Path:
+    """The site built from this checkout into a temporary folder (text only: no KaTeX needed), or
+    the folder MOMA_DOCS_SITE names (to check a site built elsewhere)."""
+    if os.environ.get("MOMA_DOCS_SITE"):
+        return Path(os.environ["MOMA_DOCS_SITE"])
+    pytest.importorskip("mkdocs")
+    pytest.importorskip("mkdocstrings")
+    site = tmp_path_factory.mktemp("site")
+    env = {**os.environ, "MOMA_DOCS_WITHOUT_KATEX": "1", "NO_MKDOCS_2_WARNING": "1"}
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(site)],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return site
+
+
+def test_history_patterns_match_what_they_are_for():
+    for said in ("as issue 18 reads them", "issue #18 tracks them", "the issues' closing notes have the runs",
+                 "on the Intel machine", "on the Intel Xeon machine (AVX-512)", "the AMD EPYC machine of seeds 0-3",
+                 "on this project's 2-core machine", "one core of the 2-core machine", "in the authors' runs (NOTES)",
+                 "the NOTES.md payoffs", "--imitation-python /work/venvs/imitation/bin/python", "into /root/.cache",
+                 "## Fixed-seed numbers for refactors", "2 h 30 min before the estimates were measured"):
+        assert len(history_in(said, "x")) == 1, said
+    for fine in ("on a 2-core AMD EPYC", "on an Intel Xeon (AVX-512, AMX)", "B.3 notes that", "issues are welcome",
+                 "on this machine", "a loaded 2-core machine", "the paper's Table 1"):
+        assert history_in(fine, "x") == [], fine
+
+
+def test_site_and_readme_do_not_speak_of_the_projects_history(built_site):
+    """No page of the built site (the API pages from the docstrings included), nor the README,
+    names an issue, a closing note, a machine's nickname or a local path."""
+    texts = site_text(built_site)
+    assert "index.html" in texts and "api/tabular/index.html" in texts, sorted(texts)[:5]
+    hits = [h for where, text in texts.items() for h in history_in(text, where)]
+    hits += history_in((ROOT / "README.md").read_text(encoding="utf-8"), "README.md")
+    assert not hits, f"{len(hits)} passages speak of the project's history:\n" + "\n".join(hits[:40])
+
+
+# -- the browser check (docs/tools/check.mjs, `make docs-check`) catches each failure class -----
+
+CHECK = DOCS / "tools" / "check.mjs"
+CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
+
+_BROKEN_PAGE = """<!doctype html><html><head><meta charset="utf-8"></head><body><article>
+<p>```python api from moma import BC</p>
+<p>\\[ \\sup_f U(\\pi, f) \\]</p>
+<div class="arithmatex">E = m</div>
+<span class="katex-error" title="ParseError: KaTeX parse error">\\frac{</span>
+<img src="missing.png" alt="a figure">
+<img src="http://example.invalid/remote.png" alt="from elsewhere">
+<script>console.error("boom")</script>
+<pre><code>print("a code block may show \\( and $$")</code></pre>
+</article></body></html>"""
+_CLEAN_PAGE = """<!doctype html><html><head><meta charset="utf-8"></head><body><article>
+<p>Nothing wrong here.</p><pre><code>x = "\\("</code></pre></article></body></html>"""
+
+
+def _run_check(site: Path, tmp_path: Path) -> subprocess.CompletedProcess:
+    if not (shutil.which("node") and (DOCS / "tools" / "node_modules" / "playwright-core").is_dir() and os.access(CHROMIUM, os.X_OK)):
+        pytest.skip("the browser check needs node, `npm ci --prefix docs/tools` and Chromium (make docs-check installs them)")
+    return subprocess.run(["node", str(CHECK), str(site), str(tmp_path / "shots")], capture_output=True, text=True, timeout=180)
+
+
+def test_browser_check_reports_every_failure_class(tmp_path):
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "index.html").write_text(_BROKEN_PAGE, encoding="utf-8")
+    done = _run_check(site, tmp_path)
+    assert done.returncode == 1, done.stdout + done.stderr
+    summary = next(line for line in done.stdout.splitlines() if line.startswith("docs-check: 1 pages,"))
+    for name, count in (("backticks", 1), ("raw-maths", 2), ("maths-error", 1), ("broken-image", 2), ("external", 1)):
+        assert f"{name} {count} on 1 pages" in summary, summary
+    assert "console-error 0 " not in summary, summary  # the script's error and the failed loads
+    assert (tmp_path / "shots" / "home.png").is_file()
+
+
+def test_browser_check_passes_a_clean_page(tmp_path):
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "index.html").write_text(_CLEAN_PAGE, encoding="utf-8")
+    done = _run_check(site, tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "docs-check: passed" in done.stdout
+
+
+def test_katex_is_served_from_the_site(tmp_path, monkeypatch):
+    """The hook copies KaTeX's script, stylesheet, fonts and licence under assets/katex/, and fails
+    the build, saying how to install it, when the npm package is missing."""
+    hooks = _hooks()
+    monkeypatch.setattr(hooks, "KATEX", tmp_path / "katex")
+    with pytest.raises(FileNotFoundError, match=r"KaTeX is not installed; run `make docs`"):
+        hooks.katex_files(str(tmp_path / "site"))
+    dist = tmp_path / "katex" / "dist"
+    (dist / "contrib").mkdir(parents=True)
+    (dist / "fonts").mkdir()
+    for name in ("katex.min.js", "katex.min.css", "contrib/auto-render.min.js", "fonts/KaTeX_Main-Regular.woff2",
+                 "fonts/KaTeX_Main-Regular.ttf"):
+        (dist / name).write_text("x")
+    (tmp_path / "katex" / "LICENSE").write_text("MIT")
+    served = sorted(f.dest_uri for f in hooks.katex_files(str(tmp_path / "site")))
+    assert served == ["assets/katex/LICENSE", "assets/katex/contrib/auto-render.min.js", "assets/katex/fonts/KaTeX_Main-Regular.woff2",
+                      "assets/katex/katex.min.css", "assets/katex/katex.min.js"]
+    config = (ROOT / "mkdocs.yml").read_text(encoding="utf-8")
+    for uri in ("assets/katex/katex.min.js", "assets/katex/contrib/auto-render.min.js", "assets/katex/katex.min.css"):
+        assert f"  - {uri}\n" in config, uri
+    assets = config.split("extra_css:")[1].split("markdown_extensions:")[0]
+    assert "http" not in assets and "//" not in assets, assets
+
+
+def test_config_table_types_with_a_union_render_without_a_backslash():
+    r"""`int | None` in a table cell: a backtick span would show the escape (`int \| None`)."""
+    row = next(r for r in _hooks().config_table("moma.algorithms.adril.Config").splitlines() if r.startswith("| `restart_every` |"))
+    assert "| <code>int &#124; None</code> | <code>1250</code> |" in row, row
+    assert "\\" not in row.split(" | ")[1]
