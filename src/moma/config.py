@@ -59,6 +59,13 @@ class _CheckedField(dataclasses.Field):
 
     def __set_name__(self, owner: type, name: str) -> None:
         super().__set_name__(owner, name)
+        if "choices" not in self.metadata:  # a field redeclared for its default keeps its choices
+            for base in owner.__mro__[1:]:
+                inherited = getattr(base, "__dataclass_fields__", {}).get(name)
+                if inherited is not None:
+                    if "choices" in inherited.metadata:
+                        self.metadata = types.MappingProxyType({**self.metadata, "choices": inherited.metadata["choices"]})
+                    break
         _check_when_built(owner)
 
 

@@ -38,9 +38,9 @@ class Config(OffPolicyConfig):
     sampling: str = field("standard", "C.3: standard sampling (HalfCheetah); \"balanced\" for Ant (Figure 7)")
     f_update_freq: int = field(1250, "Table 10: environment steps per round (reward recomputation)")
     restart_every: int | None = field(1250, "the authors' Bullet loop: SB3's learn(1250) once per round (their other envs: every 25,000); keep it equal to f_update_freq; none: one decay over the run")
-    weighting: str = field("count", "\"count\": equation (5); \"authors\": the authors' code (expert 1/N_E trajectories, past -1/episodes so far, the round just finished at 0); \"rounds\": expert 1, past -1/k (times reward_scale)")
+    weighting: str = field("count", "\"count\": equation (5); \"authors\": the authors' code (expert 1/N_E trajectories, past -1/episodes so far, the round just finished at 0); \"rounds\": expert 1, past -1/k (times reward_scale)", choices=WEIGHTINGS)
     reward_scale: float | None = field(None, "factor on the rewards; None: |D_E| (expert rows get 1), or 1 under weighting=\"authors\"")
-    kernel: str = field("indicator", "\"indicator\" (equation 5 as run in the paper) or \"gaussian\" (B.2)")
+    kernel: str = field("indicator", "\"indicator\" (equation 5 as run in the paper) or \"gaussian\" (B.2)", choices=("indicator", "gaussian"))
     bandwidth: float = field(1.0, "Gaussian kernel width on expert-normalised (s, a)")
     n_centres: int = field(1024, "Gaussian kernel: sampled rows per side for the kernel means")
 
@@ -52,10 +52,6 @@ def check_config(cfg: Config) -> None:
     check_offpolicy_config(cfg)
     if cfg.f_update_freq < 1:
         raise ConfigError(f"f_update_freq must be at least 1, got {cfg.f_update_freq}")
-    if cfg.weighting not in WEIGHTINGS:
-        raise ConfigError(f"weighting must be one of {WEIGHTINGS}, got {cfg.weighting!r}")
-    if cfg.kernel not in ("indicator", "gaussian"):
-        raise ConfigError(f"kernel must be 'indicator' or 'gaussian', got {cfg.kernel!r}")
 
 
 def buffer_kwargs(cfg: Config, expert) -> dict:

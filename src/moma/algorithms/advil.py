@@ -55,7 +55,7 @@ class Config:
     normalize_eps: float = field(1e-3, "added to the expert std when normalising (released code)")
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions (C.3: as the baselines)")
     hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions (released code)")
-    squash: str = field("none", "policy output: 'none' (released code: raw, clipped at the env) or 'tanh'")
+    squash: str = field("none", "policy output: 'none' (released code: raw, clipped at the env) or 'tanh'", choices=("none", "tanh"))
     init: str = field("orthogonal", "weight init of both networks: 'orthogonal' (released code) or 'torch'")
     ortho_gram: str = field("columns", "orthogonal regulariser on W^T W ('columns', released code) or W W^T ('rows')")
     early_stop: bool = field(False, "stop when the collapse detector fires and keep its chosen policy")
@@ -78,8 +78,6 @@ class AdVILStack:
     """S stacked AdVIL learners (one per seed) on one dataset."""
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
-        if cfg.squash not in ("none", "tanh"):
-            raise O.ConfigError(f"AdVIL squash must be 'none' or 'tanh', got {cfg.squash!r}")
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         hidden = cfg.hidden_discrete if data.discrete else cfg.hidden
         self.hidden = tuple(hidden)

@@ -31,7 +31,7 @@ class Config:
     steps: int = field(100_000, "gradient steps (Table 6: 100k)")
     batch_size: int = field(32, "minibatch size (imitation's BC default)")
     lr: float = field(1e-3, "Adam learning rate (imitation's BC default)")
-    loss: str = field("mse", "continuous actions: 'mse' or 'gaussian' (log-likelihood)")
+    loss: str = field("mse", "continuous actions: 'mse' or 'gaussian' (log-likelihood)", choices=("mse", "gaussian"))
     entropy_weight: float = field(0.0, "entropy bonus of the Gaussian loss (Table 7: 0)")
     l2_weight: float = field(0.0, "L2 weight penalty (Table 7: 0)")
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions")
@@ -55,8 +55,6 @@ class BCStack:
     """S stacked behavioural-cloning learners (one per seed) on one dataset."""
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
-        if cfg.loss not in ("mse", "gaussian"):
-            raise O.ConfigError(f"BC loss must be 'mse' or 'gaussian', got {cfg.loss!r}")
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         self.hidden = tuple(cfg.hidden_discrete if data.discrete else cfg.hidden)
         self.gaussian = cfg.loss == "gaussian" and not data.discrete

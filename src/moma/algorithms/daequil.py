@@ -67,13 +67,13 @@ class Config(InteractiveConfig):
     gp_weight: float = field(5.0, "f gradient penalty weight (Tables 12 and 14: 5)")
     gp_target: float = field(0.0, "f gradient penalty target (Tables 12 and 14: 0)")
     bc_scale: float = field(1.0, "scale of the BC term on round 0's expert data (Table 12: 1; Table 14: 5e-2)")
-    bc_loss: str = field("auto", "BC loss: auto (ce for discrete, mse for continuous), ce, mse, or mse-pairwise (continuous: the mean over every (prediction, label) pair of the batch, which pulls each prediction to the batch's mean label; what the authors' forest code computes)")
-    moments: str = field("auto", "moments m(s, a): auto (forest on the forest, else state-action), state-action or forest")
-    forest_crash: str = field("soft", "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)")
-    forest_units: str = field("unit", "units of the forest moments' state part: unit (x / 100, y / 100, theta / pi) or metres (metres and radians, as the authors' notebook)")
-    discriminator_obs: str = field("full", "states f reads: full (info['full_obs'] where the env has it) or learner")
-    round_weighting: str = field("rounds", "FTRL weights: rounds (every round's loss weighs 1, bc_scale on BC) or states (every aggregated state weighs the same: round i by |D_i| / N, BC by bc_scale |D_0| / N, as the authors' forest code)")
-    first_round: str = field("ftrl", "round 0 (the expert's rollouts): ftrl (a discriminator and the FTRL step, like every round) or bc (behavioural cloning only, no discriminator, as the authors' code)")
+    bc_loss: str = field("auto", "BC loss: auto (ce for discrete, mse for continuous), ce, mse, or mse-pairwise (continuous: the mean over every (prediction, label) pair of the batch, which pulls each prediction to the batch's mean label; what the authors' forest code computes)", choices=("auto", *BC_LOSSES))
+    moments: str = field("auto", "moments m(s, a): auto (forest on the forest, else state-action), state-action or forest", choices=("auto", "state-action", "forest"))
+    forest_crash: str = field("soft", "forest crash moment at the proposed heading: soft (smooth surrogate), hard (exact, no gradient) or bit (the perception bit)", choices=CRASH_MODES)
+    forest_units: str = field("unit", "units of the forest moments' state part: unit (x / 100, y / 100, theta / pi) or metres (metres and radians, as the authors' notebook)", choices=FOREST_UNITS)
+    discriminator_obs: str = field("full", "states f reads: full (info['full_obs'] where the env has it) or learner", choices=("full", "learner"))
+    round_weighting: str = field("rounds", "FTRL weights: rounds (every round's loss weighs 1, bc_scale on BC) or states (every aggregated state weighs the same: round i by |D_i| / N, BC by bc_scale |D_0| / N, as the authors' forest code)", choices=("rounds", "states"))
+    first_round: str = field("ftrl", "round 0 (the expert's rollouts): ftrl (a discriminator and the FTRL step, like every round) or bc (behavioural cloning only, no discriminator, as the authors' code)", choices=("ftrl", "bc"))
     first_round_steps: int | None = field(None, "BC steps of round 0 when first_round is bc (none: pi_steps)")
 
     def __post_init__(self):
@@ -85,13 +85,6 @@ class Config(InteractiveConfig):
             (len(self.f_hidden) >= 1 and all(int(h) >= 1 for h in self.f_hidden), "f_hidden", "a list of positive sizes"),
             (self.gp_weight >= 0, "gp_weight", "at least 0"),
             (self.bc_scale >= 0, "bc_scale", "at least 0"),
-            (self.bc_loss in ("auto", *BC_LOSSES), "bc_loss", "auto, " + ", ".join(BC_LOSSES[:-1]) + " or " + BC_LOSSES[-1]),
-            (self.moments in ("auto", "state-action", "forest"), "moments", "auto, state-action or forest"),
-            (self.forest_crash in CRASH_MODES, "forest_crash", " or ".join(CRASH_MODES)),
-            (self.forest_units in FOREST_UNITS, "forest_units", " or ".join(FOREST_UNITS)),
-            (self.discriminator_obs in ("full", "learner"), "discriminator_obs", "full or learner"),
-            (self.round_weighting in ("rounds", "states"), "round_weighting", "rounds or states"),
-            (self.first_round in ("ftrl", "bc"), "first_round", "ftrl or bc"),
             (self.first_round_steps is None or self.first_round_steps >= 0, "first_round_steps", "at least 0 or None"),
         ]
         for ok, name, expected in checks:
@@ -115,8 +108,6 @@ PRESETS = {"moma/Forest-v0": {"pi_steps": 2_000, "bc_scale": 5e-2, "f_hidden": (
 def make_moments(cfg: Config, env_id: str, obs_dim: int, act_dim: int) -> MomentMap:
     kind = cfg.moments if cfg.moments != "auto" else ("forest" if env_id == "moma/Forest-v0" else "state-action")
     if kind == "forest":
-        if cfg.forest_crash not in CRASH_MODES:
-            raise ConfigError(f"daequil: forest_crash must be one of {CRASH_MODES}, got {cfg.forest_crash!r}")
         return ForestMoments(crash=cfg.forest_crash, units=cfg.forest_units)
     if kind == "state-action":
         return StateActionMoments(obs_dim, act_dim)

@@ -42,14 +42,12 @@ class Config(InteractiveConfig):
     NAME: ClassVar[str] = "dagger"
 
     steps: int = field(10_000, "gradient steps per round (Table 13: 1e4; Table 15: 5e3 on the forest)")
-    loss: str = field("auto", "supervised loss: auto (ce for discrete, mse for continuous), ce or mse")
+    loss: str = field("auto", "supervised loss: auto (ce for discrete, mse for continuous), ce or mse", choices=("auto", "ce", "mse"))
 
     def __post_init__(self):
         super().__post_init__()
         if self.steps < 0:
             raise ConfigError(f"dagger: steps must be at least 0, got {self.steps}")
-        if self.loss not in ("auto", "ce", "mse"):
-            raise ConfigError(f"dagger: loss must be auto, ce or mse, got {self.loss!r}")
 
 
 #: Environment presets: the forest's values (Table 15).

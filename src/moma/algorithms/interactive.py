@@ -75,13 +75,13 @@ class InteractiveConfig:
     batch_size: int = field(32, "minibatch size (Tables 12 to 15: 32)")
     lr: float = field(3e-4, "policy Adam learning rate (Appendix D: 3e-4)")
     hidden: tuple[int, ...] = field((64, 64), "policy hidden sizes (Appendix D: two layers of 64)")
-    activation: str = field("relu", "hidden activation of every network: relu, tanh or elu")
-    squash: str = field("tanh", "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)")
+    activation: str = field("relu", "hidden activation of every network: relu, tanh or elu", choices=("relu", "tanh", "elu"))
+    squash: str = field("tanh", "continuous policy head: tanh (squashed into the action bounds) or none (linear, clipped to the bounds when acting, so its gradient survives past them)", choices=("tanh", "none"))
     max_samples: int | None = field(None, "cap on the aggregated samples (oldest dropped first; none: no cap)")
     warm_start: bool = field(True, "keep training the same policy across rounds (false: re-initialise every round)")
     normalize_obs: bool = field(True, "normalise the policy's observations with round 0's mean and std")
     eval_episodes: int = field(10, "evaluation episodes after every round")
-    demo_labels: str = field("actions", "labels of round 0's expert states: actions (what the expert did there) or headings (forest only: each state's own heading, the action that led into it, as the authors' notebook labels its demonstrations)")
+    demo_labels: str = field("actions", "labels of round 0's expert states: actions (what the expert did there) or headings (forest only: each state's own heading, the action that led into it, as the authors' notebook labels its demonstrations)", choices=DEMO_LABELS)
 
     def __post_init__(self):
         """Errors that name the learner, the field and the expected value."""
@@ -98,10 +98,7 @@ class InteractiveConfig:
         need(self.eval_episodes >= 1, "eval_episodes", "at least 1")
         need(self.max_samples is None or self.max_samples >= 1, "max_samples", "at least 1 or None")
         need(len(self.hidden) >= 1 and all(int(h) >= 1 for h in self.hidden), "hidden", "a list of positive sizes")
-        need(self.activation in ("relu", "tanh", "elu"), "activation", "relu, tanh or elu")
-        need(self.squash in ("tanh", "none"), "squash", "tanh or none")
         need(isinstance(self.expert, str) and bool(self.expert), "expert", "auto, paper, forest or a path")
-        need(self.demo_labels in DEMO_LABELS, "demo_labels", " or ".join(DEMO_LABELS))
 
 
 # -- the learner: moma's calling convention for the interactive family ---------------------------------

@@ -51,7 +51,7 @@ class OffPolicyConfig:
 
     total_timesteps: int = field(500_000, "environment steps (C.2: online learners train for 500k)")
     n_trajectories: int = field(5, "expert trajectories when the spec names none (C.2: 5 for HalfCheetah)")
-    sampling: str = field("balanced", "\"standard\" (uniform over all rows) or \"balanced\" (expert_fraction)")
+    sampling: str = field("balanced", "\"standard\" (uniform over all rows) or \"balanced\" (expert_fraction)", choices=SAMPLINGS)
     expert_fraction: float = field(0.5, "share of each batch drawn from expert rows when balanced")
     eval_freq: int = field(25_000, "environment steps between evaluations (the paper's curves)")
     eval_episodes: int = field(10, "C.2: \"we average the cumulative reward of 10 trajectories\"")
@@ -61,7 +61,7 @@ class OffPolicyConfig:
     train_freq: int = field(64, "Tables 9 and 10")
     gradient_steps: int = field(64, "Tables 9 and 10")
     learning_rate: float = field(7.3e-4, "Tables 9 and 10: linear schedule from 7.3e-4")
-    lr_schedule: str = field("linear", "\"linear\" (to 0 at total_timesteps, or at each restart) or \"constant\"")
+    lr_schedule: str = field("linear", "\"linear\" (to 0 at total_timesteps, or at each restart) or \"constant\"", choices=("linear", "constant"))
     # None: one SB3 learn() call for the whole run. N: what the authors' code does, which calls
     # learn() anew every N env steps (AdRIL: 1250, one round; SQIL: 25,000, one evaluation): each
     # call restarts the linear schedule from learning_rate, resets the envs and takes
@@ -84,12 +84,8 @@ class OffPolicyConfig:
 
 
 def check_offpolicy_config(cfg: OffPolicyConfig) -> None:
-    if cfg.sampling not in SAMPLINGS:
-        raise ConfigError(f"sampling must be one of {SAMPLINGS}, got {cfg.sampling!r}")
     if not 0.0 < cfg.expert_fraction < 1.0:
         raise ConfigError(f"expert_fraction must be in (0, 1), got {cfg.expert_fraction}")
-    if cfg.lr_schedule not in ("linear", "constant"):
-        raise ConfigError(f"lr_schedule must be 'linear' or 'constant', got {cfg.lr_schedule!r}")
     for name in ("total_timesteps", "eval_freq", "eval_episodes", "train_freq", "gradient_steps", "batch_size", "buffer_size"):
         if getattr(cfg, name) < 1:
             raise ConfigError(f"{name} must be at least 1, got {getattr(cfg, name)}")

@@ -55,7 +55,7 @@ class Config:
     gp_weight: float = field(10.0, "nu gradient-penalty weight (released code: nu_reg)")
     grad_target: float = field(1.0, "target norm of nu's gradient on interpolates (released code)")
     ortho_weight: float = field(1e-4, "actor orthogonal regularisation (released code)")
-    init_states: str = field("all", "initial states: 'all' expert states (released code) or 'first' of each trajectory")
+    init_states: str = field("all", "initial states: 'all' expert states (released code) or 'first' of each trajectory", choices=("all", "first"))
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions (released code)")
     hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions (released code)")
     normalize_obs: bool = field(True, "normalise states with the expert data (released code)")
@@ -87,8 +87,6 @@ class ValueDICEStack:
     """S stacked ValueDICE learners (one per seed) on one dataset."""
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
-        if cfg.init_states not in ("all", "first"):
-            raise O.ConfigError(f"init_states must be 'all' or 'first', got {cfg.init_states!r}")
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         self.hidden = tuple(cfg.hidden_discrete if data.discrete else cfg.hidden)
         tr = data.dataset.transitions()
