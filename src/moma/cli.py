@@ -5,12 +5,19 @@ Each part of moma adds its own subcommands through a ``register(subparsers)`` fu
 sets ``func(args) -> int | None`` on its parser. Errors print as one line; ``--debug`` shows the
 traceback. SIGTERM (``kill``, a scheduler's preemption) stops a command as Ctrl-C does, so a run
 records itself as interrupted, keeps its last checkpoint and resumes when the command is rerun.
+
+The parser is lazy: ``moma --help`` lists the commands from ``COMMANDS`` without importing their
+modules, and a command's module is imported only when that command is parsed, so ``moma --help``
+imports neither torch nor Stable-Baselines3. An option that does not exist is refused with the
+option it was probably meant to be ("did you mean"), from the learner's own options and the names
+``moma.config.VOCABULARY`` replaced.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import difflib
 import importlib
 import signal
 import sys
@@ -21,16 +28,118 @@ import traceback
 _REGISTRARS = [
     "moma.envs.cli",
     "moma.experts.cli",
-    "moma.data.cli",
     "moma.tabular.cli",
     "moma.experiments.cli",
     "moma.experiments.train_cli",
     "moma.demo",
 ]
 
+#: The commands each registrar adds, with their one-line help, for ``moma --help`` (a test checks
+#: them against the registrars). A registrar not listed here is imported when the parser is built.
+COMMANDS: dict[str, dict[str, str]] = {
+    "moma.envs.cli": {"envs": "list the environments moma knows"},
+    "moma.experts.cli": {"expert": "train, evaluate and convert experts",
+                         "demos": "collect, inspect and convert demonstrations"},
+    "moma.tabular.cli": {"bounds": "measure Table 1's imitation-gap bounds exactly on tabular MDPs"},
+    "moma.experiments.cli": {
+        "reproduce": "run (or resume) the sweep behind one of the paper's figures, then build its report",
+        "report": "build the plots and the markdown/HTML report of a results store",
+    },
+    "moma.experiments.train_cli": {"train": "train one of the paper's imitation learners"},
+    "moma.demo": {"demo": "the main job: expert, demonstrations, evaluation and a report, in minutes"},
+}
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+
+class MomaParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` that fills itself from its module when first parsed (``COMMANDS``), and
+    whose unknown options get a "did you mean" naming the right one. Its subparsers are its kind."""
+
+    lazy: tuple[str, argparse._SubParsersAction] | None = None  # (module, the action it registers into)
+    #: the learner whose options these are (``moma train NAME``), for its names in ``VOCABULARY``
+    vocabulary_owner: str | None = None
+
+    def populate(self) -> None:
+        if self.lazy is None:
+            return
+        module, action = self.lazy
+        _register(module, action)
+
+    def parse_known_args(self, args=None, namespace=None):
+        self.populate()
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras and self._subparsers is None:  # a leaf: nothing after it may take them
+            self.error(unrecognized(self, extras))
+        return namespace, extras
+
+    def format_help(self) -> str:
+        self.populate()
+        return super().format_help()
+
+
+def unrecognized(parser: argparse.ArgumentParser, extras: list[str]) -> str:
+    """argparse's "unrecognized arguments" line, with the option each unknown one probably meant."""
+    from moma.config import related_names
+
+    known = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+    hints = []
+    for arg in extras:
+        if not arg.startswith("--"):
+            continue
+        flag = arg.split("=", 1)[0]
+        name = flag[2:].replace("-", "_")
+        owner = getattr(parser, "vocabulary_owner", None)
+        same = ["--" + n.replace("_", "-") for n in related_names(name, owner)]
+        guesses = [o for o in same if o in known] or difflib.get_close_matches(flag, known, n=2, cutoff=0.6)
+        if guesses:
+            hints.append(f"{flag}: did you mean {' or '.join(guesses)}?")
+    line = f"unrecognized arguments: {' '.join(extras)}"
+    return line + ("; " + "; ".join(hints) if hints else "")
+
+
+class _Into:
+    """What a registrar's ``register`` sees when its commands already stand in the parser: its
+    ``add_parser`` returns the placeholder and gives it the registrar's settings."""
+
+    def __init__(self, action: argparse._SubParsersAction):
+        self.action = action
+
+    def add_parser(self, name: str, **kwargs):
+        parser = self.action.choices.get(name)
+        if parser is None:
+            return self.action.add_parser(name, **kwargs)
+        kwargs.pop("help", None)
+        for key, value in kwargs.items():
+            setattr(parser, key, value)
+        parser.lazy = None
+        return parser
+
+
+_threads_set = False
+
+
+def _configure_threads() -> None:
+    """moma's torch threads, once, before anything loads torch: the wait policy applies only to a
+    torch loaded after it (moma.threads says why one thread per process is the default)."""
+    global _threads_set
+    if not _threads_set:
+        from moma.threads import configure_threads
+
+        configure_threads()
+        _threads_set = True
+
+
+def _register(module: str, action: argparse._SubParsersAction) -> None:
+    _configure_threads()  # a command's module may load torch
+    for name in COMMANDS[module]:
+        placeholder = action.choices.get(name)
+        if placeholder is not None:
+            placeholder.lazy = None  # before register: it adds to the placeholders
+    importlib.import_module(module).register(_Into(action))
+
+
+def build_parser(lazy: bool = True) -> argparse.ArgumentParser:
+    """The ``moma`` parser; ``lazy=False`` imports every command's module now (the whole parser)."""
+    parser = MomaParser(
         prog="moma",
         description="moma: game-theoretic imitation learning (Swamy et al., ICML 2021).",
     )
@@ -38,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _REGISTRARS:
+        if not lazy or name not in COMMANDS:
+            _configure_threads()
+        if lazy and name in COMMANDS:
+            for command, help_text in COMMANDS[name].items():
+                sub.add_parser(command, help=help_text).lazy = (name, sub)
+            continue
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as err:
@@ -76,16 +191,12 @@ def _sigterm_as_interrupt():
 
 
 def main(argv: list[str] | None = None) -> int:
-    from moma.threads import configure_threads
-
-    # First, before anything loads torch: the wait policy applies only to a torch loaded after it
-    # (moma.threads says why one thread per process is the default).
-    configure_threads()
-    parser = build_parser()
+    parser = build_parser()  # lazy: a command's module loads when it is parsed, after the threads are set
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    _configure_threads()
     try:
         with _sigterm_as_interrupt():
             code = args.func(args)

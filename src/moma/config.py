@@ -264,3 +264,130 @@ def differences(config: Any, base: Any | None = None) -> dict[str, Any]:
     """The fields where ``config`` differs from ``base`` (default: its class's defaults)."""
     base = type(config)() if base is None else base
     return {f.name: getattr(config, f.name) for f in dataclasses.fields(config) if getattr(config, f.name) != getattr(base, f.name)}
+
+
+# -- one vocabulary -------------------------------------------------------------------------------
+
+
+class Term(NamedTuple):
+    """One concept of the Configs: what it means, and the names it replaces (``"name"`` wherever
+    it stands, ``"learner.name"`` in that learner's Config only). SB3's names are kept where a field
+    goes straight to SB3 and no other family has the concept (``tau``, ``train_freq``, ...)."""
+
+    meaning: str
+    replaces: tuple[str, ...] = ()
+
+
+#: The one name of every concept of the eight Configs (and of ``moma train``'s own options), and
+#: the names it replaces. ``moma train`` answers a replaced name with "did you mean" the new one;
+#: tests/test_vocabulary.py checks every Config against it.
+VOCABULARY: dict[str, Term] = {
+    # the run, its evaluations, checkpoints and logs (every family)
+    "steps": Term("the run's length in the learner's unit: updates (offline) or environment steps (online); "
+                  "what learn(n), moma.train(learner, steps) and moma train --steps count", ("total_timesteps",)),
+    "rounds": Term("the run's length of an interactive learner, in rounds (its unit: moma.train's steps count rounds)"),
+    "eval_every": Term("steps between evaluations (0: only at the end)", ("eval_freq",)),
+    "eval_episodes": Term("episodes per evaluation"),
+    "eval_seed": Term("seed of the first evaluation episode"),
+    "checkpoint_every": Term("steps between checkpoints (0: never)"),
+    "log_every": Term("updates between logged chunk means"),
+    "progress": Term("draw a progress bar"),
+    "n_trajectories": Term("expert trajectories used (the first K of the file)", ("n_trajs",)),
+    # the policy and its optimisation
+    "lr": Term("the policy's (the learner's) learning rate", ("learning_rate", "lr_pi")),
+    "lr_schedule": Term("how the learning rate changes over the run"),
+    "batch_size": Term("minibatch size of the learner's updates"),
+    "hidden": Term("hidden sizes of the policy, continuous actions (every network, where one size serves all)"),
+    "hidden_discrete": Term("hidden sizes for discrete actions", ("discrete_hidden",)),
+    "activation": Term("hidden activation"),
+    "init": Term("weight initialisation"),
+    "squash": Term("continuous policy head: tanh into the bounds, or none"),
+    "normalize_obs": Term("normalise states with the expert data"),
+    "normalize_eps": Term("added to the expert std when normalising"),
+    "gamma": Term("discount"),
+    "max_grad_norm": Term("gradient-norm clipping (0: none)"),
+    "clip_after": Term("clip only after this fraction of training"),
+    "updates_per_round": Term("policy updates per round (interactive)", ("dagger.steps", "pi_steps")),
+    "first_round_updates": Term("policy updates of round 0 when it is behavioural cloning", ("first_round_steps",)),
+    # the supervised (BC) term
+    "bc_loss": Term("the supervised loss on expert labels", ("loss",)),
+    "bc_weight": Term("weight of the BC term", ("bc_scale",)),
+    "entropy_weight": Term("weight of an entropy bonus in the policy's loss"),
+    "l2_weight": Term("weight of an L2 penalty on the policy's weights"),
+    "mse_weight": Term("weight of the policy's MSE towards the expert action"),
+    "ortho_weight": Term("weight of the policy's orthogonal regulariser"),
+    "ortho_gram": Term("which Gram matrix the orthogonal regulariser reads"),
+    # the adversary f (discriminator, critic)
+    "lr_f": Term("the adversary's (f's, the discriminator's) learning rate", ("f_lr", "disc_learning_rate")),
+    "f_hidden": Term("hidden sizes of the adversary f", ("disc_hidden",)),
+    "f_updates_per_round": Term("updates of the adversary f per round", ("f_steps", "disc_updates_per_round")),
+    "f_update_every": Term("environment steps between updates of f (AdRIL's rounds)", ("f_update_freq",)),
+    "f_obs": Term("which states f reads", ("discriminator_obs",)),
+    "gp_weight": Term("weight of the adversary's gradient penalty"),
+    "gp_target": Term("target norm of the adversary's gradient on interpolates", ("grad_target",)),
+    "expert_batch_size": Term("expert pairs per batch of the adversary"),
+    "lr_nu": Term("ValueDICE's nu learning rate (the release's name)"),
+    "init_states": Term("ValueDICE's initial states"),
+    # AdVIL's collapse detector
+    "early_stop": Term("stop when the collapse detector fires"),
+    "collapse_threshold": Term("collapse detector: robust sigmas of a spike"),
+    "collapse_spikes": Term("collapse detector: spikes that make a collapse"),
+    "collapse_window": Term("collapse detector: window, in logged points"),
+    "collapse_warmup": Term("collapse detector: logged points ignored at the start"),
+    # the online family: SB3's settings (SAC, DQN, PPO) and the replay buffer
+    "restart_every": Term("environment steps between restarts of SB3's learn (none: one call)"),
+    "sampling": Term("how batches mix expert and learner rows"),
+    "expert_fraction": Term("share of expert rows in a balanced batch"),
+    "buffer_size": Term("SB3's buffer_size: learner rows kept"),
+    "learning_starts": Term("SB3's learning_starts: random-action steps before updates"),
+    "tau": Term("SB3's tau: target network averaging"),
+    "train_freq": Term("SB3's train_freq: environment steps between updates"),
+    "gradient_steps": Term("SB3's gradient_steps: updates per train_freq"),
+    "ent_coef": Term("SB3's ent_coef: entropy coefficient (SAC: 'auto' learns it)"),
+    "temperature": Term("temperature of the Boltzmann policy of soft Q-learning"),
+    "dqn_lr": Term("learning rate of the DQN (discrete actions)", ("dqn_learning_rate",)),
+    "dqn_gamma": Term("discount of the DQN"),
+    "dqn_batch_size": Term("minibatch of the DQN"),
+    "dqn_train_freq": Term("SB3's DQN train_freq"),
+    "dqn_target_update_interval": Term("SB3's DQN target_update_interval"),
+    "dqn_learning_starts": Term("SB3's DQN learning_starts"),
+    "n_steps": Term("SB3's PPO n_steps: steps per env copy per rollout"),
+    "n_envs": Term("environment copies of the vector env"),
+    "n_epochs": Term("SB3's PPO n_epochs"),
+    "gae_lambda": Term("SB3's PPO gae_lambda"),
+    # AdRIL
+    "weighting": Term("AdRIL's weighting of past rounds"),
+    "reward_scale": Term("factor on AdRIL's rewards"),
+    "kernel": Term("AdRIL's kernel"),
+    "bandwidth": Term("width of AdRIL's Gaussian kernel"),
+    "n_centres": Term("rows per side of AdRIL's Gaussian kernel means"),
+    # the interactive family
+    "expert": Term("which expert answers"),
+    "trajs_per_round": Term("trajectories rolled out per round"),
+    "beta": Term("expert mixture of round i: beta**i"),
+    "max_samples": Term("cap on the aggregated samples"),
+    "warm_start": Term("keep training one policy across rounds"),
+    "demo_labels": Term("labels of round 0's expert states"),
+    "moments": Term("DAeQuIL's moments m(s, a)"),
+    "forest_crash": Term("the forest's crash moment"),
+    "forest_units": Term("units of the forest moments"),
+    "round_weighting": Term("FTRL weights of the rounds"),
+    "first_round": Term("what round 0 trains"),
+}
+
+
+def renamed(name: str, owner: str | None = None) -> str | None:
+    """The name that replaces ``name`` (in learner ``owner``'s Config), or None if it is current."""
+    for new, term in VOCABULARY.items():
+        if name in term.replaces or (owner is not None and f"{owner}.{name}" in term.replaces):
+            return new
+    return None
+
+
+def related_names(name: str, owner: str | None = None) -> list[str]:
+    """Every name of ``name``'s concept (its one name and those it replaces), for "did you mean"."""
+    new = renamed(name, owner) or (name if name in VOCABULARY else None)
+    if new is None:
+        return []
+    return [new] + [old.rpartition(".")[2] for old in VOCABULARY[new].replaces
+                    if "." not in old or owner is None or old.startswith(f"{owner}.")]

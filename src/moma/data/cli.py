@@ -1,24 +1,14 @@
-"""``moma demos collect | inspect | convert``."""
+"""``moma demos inspect | convert``: demonstration files, read and written by ``moma.data`` alone.
+
+``moma demos collect`` needs an expert, so it is ``moma.experts.cli``'s, which puts these two in
+the ``moma demos`` group beside it (``add_commands``): this layer never imports the experts.
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
 
-
-def register(sub) -> None:
-    p = sub.add_parser("demos", help="collect, inspect and convert demonstrations", description="Demonstration files.")
-    s = p.add_subparsers(dest="demos_command", metavar="ACTION", required=True)
-
-    c = s.add_parser("collect", help="roll out an expert into a demonstration file (moma's format)")
-    c.add_argument("--expert", required=True, help="'paper', 'forest', or a path to an expert zip or folder")
-    c.add_argument("--env", required=True, help="environment id")
-    c.add_argument("--n", type=int, default=25, help="number of trajectories (default 25)")
-    c.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode k uses seed + k (default 0)")
-    c.add_argument("--stochastic", action="store_true", help="sample the expert's actions instead of its deterministic ones")
-    c.add_argument("--out", type=Path, required=True, help="output .npz file")
-    c.add_argument("--trusted", action="store_true", help="let SB3's loader unpickle an expert zip moma cannot rebuild without it (it can run code)")
-    c.set_defaults(func=_collect)
-
+def add_commands(s) -> None:
+    """Add ``inspect`` and ``convert`` to the subcommands ``s`` of ``moma demos``."""
     i = s.add_parser("inspect", help="a table of a demonstration file's trajectories: shapes, lengths, returns")
     i.add_argument("file", help="a .npz file (moma's or the paper's format) or minari:<dataset id>")
     i.add_argument("--trusted", action="store_true", help="allow the paper's pickle-based format (it can run code)")
@@ -31,20 +21,6 @@ def register(sub) -> None:
     v.add_argument("--trusted", action="store_true", help="allow the paper's pickle-based format (it can run code)")
     v.add_argument("--env", default=None, help="check against this environment (and name it in a Minari export)")
     v.set_defaults(func=_convert)
-
-
-def _collect(args) -> int:
-    from moma.console import console, progress_bar
-    from moma.data import save_demos
-    from moma.experts import collect_demos, load_expert
-
-    expert = load_expert(args.expert, args.env, trusted=args.trusted)
-    with progress_bar(f"collecting {args.n} trajectories on {args.env}", args.n) as advance:
-        dataset = collect_demos(expert, args.env, args.n, seed=args.seed, deterministic=not args.stochastic, progress=advance)
-    save_demos(dataset, args.out)
-    r = dataset.returns
-    console.print(f"saved {args.out}: {len(dataset)} trajectories, {dataset.n_steps} steps, return {r.mean():.1f} +- {r.std():.1f}")
-    return 0
 
 
 def _inspect(args) -> int:

@@ -21,6 +21,10 @@ from typing import Any
 
 from moma.errors import ConfigError
 
+#: Options of ``moma train NAME`` that are not Config fields (a Config field of the same name is
+#: set through them: ``--n-trajectories`` sets the run's, and the online Configs' default).
+RUN_OPTIONS = ("n_trajectories",)
+
 NONE_WORDS = ("none", "null")
 
 
@@ -32,15 +36,18 @@ def _parse_bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
-def _scalar(kind: type, optional: bool):
+def _scalar(kind: type, optional: bool, minimum: int | None = None):
     def parse(text: str):
         if optional and text.lower() in NONE_WORDS:
             return None
         try:
-            return _parse_bool(text) if kind is bool else kind(text)
+            value = _parse_bool(text) if kind is bool else kind(text)
         except ValueError:
             expected = {int: "an integer", float: "a number"}.get(kind, kind.__name__)
             raise argparse.ArgumentTypeError(f"expected {expected}{' or none' if optional else ''}, got {text!r}") from None
+        if minimum is not None and value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
 
     parse.__name__ = kind.__name__  # argparse names the type in its error
     return parse
@@ -59,14 +66,17 @@ def _sequence(kind: type):
 
 def add_config_options(parser: argparse.ArgumentParser, config_cls: type, skip: tuple[str, ...] = ()) -> list[str]:
     """One ``--field-name`` option per field of ``config_cls``, typed from its annotation, with
-    the field's help and default. Returns the field names added (their defaults are None: given
-    or not)."""
+    the field's help, default and choices. Returns the field names added (their defaults are None:
+    given or not). Values are checked by the Config itself (``moma.config.check_value``)."""
+    from moma.config import field_choices
+
     hints = typing.get_type_hints(config_cls)
     names = []
     for f in dataclasses.fields(config_cls):
         if f.name in skip:
             continue
         hint = hints[f.name]
+        choices = field_choices(f, hint)
         origin, args = typing.get_origin(hint), typing.get_args(hint)
         optional = origin in (typing.Union, types.UnionType) and type(None) in args
         if optional:
@@ -74,13 +84,17 @@ def add_config_options(parser: argparse.ArgumentParser, config_cls: type, skip: 
             origin, args = typing.get_origin(hint), typing.get_args(hint)
         default = f.default if f.default is not dataclasses.MISSING else None
         text = f.metadata.get("help", "") or f.name.replace("_", " ")
-        help_text = f"{text} (default: {_show(default)})".replace("%", "%%")
+        shown = f"; one of: {', '.join(map(str, choices))}" if choices else ""
+        help_text = f"{text} (default: {_show(default)}{shown})".replace("%", "%%")
         flag = "--" + f.name.replace("_", "-")
         if origin is tuple:
             parser.add_argument(flag, dest=f.name, type=_sequence(args[0]), nargs="+", default=None, metavar="N", help=help_text)
-        elif hint in (int, float, bool, str):
-            metavar = {int: "INT", float: "FLOAT", bool: "BOOL", str: "TEXT"}[hint] + ("|none" if optional else "")
-            parser.add_argument(flag, dest=f.name, type=_scalar(hint, optional), default=None, metavar=metavar, help=help_text)
+        elif typing.get_origin(hint) is typing.Literal or hint in (int, float, bool, str):
+            kind = str if typing.get_origin(hint) is typing.Literal else hint
+            metavar = {int: "INT", float: "FLOAT", bool: "BOOL", str: "TEXT"}[kind] + ("|none" if optional else "")
+            if choices:
+                metavar = "{" + ",".join(map(str, choices)) + "}" + ("|none" if optional else "")
+            parser.add_argument(flag, dest=f.name, type=_scalar(kind, optional), default=None, metavar=metavar, help=help_text)
         else:  # pragma: no cover - a Config field of a type this CLI cannot parse
             raise TypeError(f"{config_cls.__qualname__}.{f.name}: no CLI option for type {hint}")
         names.append(f.name)
@@ -104,44 +118,46 @@ def register(sub) -> None:
         doc = (sys.modules[cls.__module__].__doc__ or name).strip()
         q = s.add_parser(name, help=doc.split("\n")[0], description=doc.split("\n\n")[0],
                          formatter_class=argparse.RawDescriptionHelpFormatter)
+        q.vocabulary_owner = name  # "did you mean" reads this learner's replaced names (moma.cli)
         q.add_argument("--env", required=True, help="environment id, e.g. HalfCheetahBulletEnv-v0 (moma envs lists them)")
         if "demos" in cls.needs:
-            q.add_argument("--demos", required=True, type=Path, help="demonstrations file (moma's .npz, or the paper's with --trusted)")
+            q.add_argument("--demos", required=True, type=str, metavar="FILE",
+                           help="demonstrations: moma's .npz, the paper's with --trusted, or minari:<dataset id>")
             q.add_argument("--trusted", action="store_true", help="allow pickle-based demo files (the paper's); only for files you trust")
-            q.add_argument("--n-trajs", type=_scalar(int, False), default=None, metavar="K",
-                           help="use the first K trajectories (default: all, or the config's n_trajectories)")
-        q.add_argument("--seed", type=_scalar(int, False), default=0, metavar="INT", help="seed of all randomness (default 0)")
+            default = getattr(cls.Config(), "n_trajectories", None)
+            q.add_argument("--n-trajectories", type=_scalar(int, False, minimum=1), default=None, metavar="K",
+                           help=f"use the first K trajectories (default: {default if default else 'all'})")
+        q.add_argument("--seed", type=_scalar(int, False, minimum=0), default=0, metavar="INT", help="seed of all randomness (default 0)")
         q.add_argument("--out", type=Path, default=Path("runs") / "train", help="store folder; the run gets a folder of its own in it (default runs/train)")
         q.add_argument("--overwrite", action="store_true", help="start the run over when the store already holds it (default: resume or skip)")
-        fields = add_config_options(q.add_argument_group(f"{name} config (moma.algorithms.{name}.Config)"), cls.Config)
-        q.set_defaults(func=lambda args, name=name, fields=tuple(fields): run(args, name, fields))
+        fields = add_config_options(q.add_argument_group(f"{name} config (moma.algorithms.{name}.Config)"), cls.Config, skip=RUN_OPTIONS)
+        q.set_defaults(func=lambda args, cls=cls, fields=tuple(fields): run(args, cls, fields))
 
 
-def run(args: argparse.Namespace, name: str, fields: tuple[str, ...]) -> int:
-    from moma.algorithms import get_learner
+def run(args: argparse.Namespace, cls: type, fields: tuple[str, ...]) -> int:
+    """Train ``cls`` (the learner class the parser was built from) as the parsed ``args`` say. The
+    seed and ``--n-trajectories`` were range-checked by the parser; the config is checked here,
+    once, before anything is written (the run's trainer rebuilds it from the spec's overrides)."""
     from moma.console import console
     from moma.experiments import RunSpec, Store
     from moma.experiments.runner import execute_job, make_job
     from moma.threads import configure_threads
 
-    cls = get_learner(name)
+    name = cls.name
     overrides = {}
     for f in fields:
         v = getattr(args, f)
         if v is not None:
             overrides[f] = [x for part in v for x in part] if isinstance(v, list) else v
-    if args.seed < 0:
-        raise ConfigError(f"--seed must be at least 0, got {args.seed}")
-    n_trajs = getattr(args, "n_trajs", None)
-    if n_trajs is not None and n_trajs < 1:
-        raise ConfigError(f"--n-trajs must be at least 1, got {n_trajs}")
     cls.config_for(args.env, **overrides)  # a bad value or range fails here, before any work
     demos = getattr(args, "demos", None)
-    if demos is not None:  # before any run starts: moma.files says what is wrong with it
+    if demos is not None and not demos.startswith("minari:"):
         from moma.files import open_regular
 
-        open_regular(demos, "demonstrations file", "moma's .npz, or the paper's with --trusted").close()
-    spec = RunSpec(name, args.env, seed=args.seed, data=None if demos is None else str(demos), n_trajectories=n_trajs,
+        demos = str(Path(demos))  # the spelling run ids have always used
+        # before any run starts: moma.files says what is wrong with it
+        open_regular(demos, "demonstrations file", "moma's .npz, the paper's with --trusted, or minari:<dataset id>").close()
+    spec = RunSpec(name, args.env, seed=args.seed, data=demos, n_trajectories=getattr(args, "n_trajectories", None),
                    overrides=overrides, trusted=bool(getattr(args, "trusted", False)))
     store = Store(args.out)
     run_dir = store.run_dir(spec.run_id)

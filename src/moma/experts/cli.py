@@ -1,7 +1,12 @@
-"""``moma expert train | evaluate | convert``."""
+"""``moma expert train | evaluate | convert`` and ``moma demos collect | inspect | convert``.
+
+The ``moma demos`` group is registered here because collecting needs an expert; ``inspect`` and
+``convert`` are ``moma.data.cli``'s, which reads files only.
+"""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 EXPERT_HELP = "'paper' (the paper's released expert for --env), 'forest' (scripted), or a path to a zip or expert folder"
@@ -41,6 +46,50 @@ def register(sub) -> None:
     c.add_argument("--out", type=Path, required=True, help="output policy zip")
     c.add_argument("--trusted", action="store_true", help=TRUSTED_HELP)
     c.set_defaults(func=_convert)
+
+    _register_demos(sub)
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _register_demos(sub) -> None:
+    from moma.data.cli import add_commands
+
+    p = sub.add_parser("demos", help="collect, inspect and convert demonstrations", description="Demonstration files.")
+    s = p.add_subparsers(dest="demos_command", metavar="ACTION", required=True)
+
+    c = s.add_parser("collect", help="roll out an expert into a demonstration file (moma's format)")
+    c.add_argument("--expert", required=True, help="'paper', 'forest', or a path to an expert zip or folder")
+    c.add_argument("--env", required=True, help="environment id")
+    c.add_argument("--n", type=_positive, default=25, help="number of trajectories (default 25)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode k uses seed + k (default 0)")
+    c.add_argument("--stochastic", action="store_true", help="sample the expert's actions instead of its deterministic ones")
+    c.add_argument("--out", type=Path, required=True, help="output .npz file")
+    c.add_argument("--trusted", action="store_true", help="let SB3's loader unpickle an expert zip moma cannot rebuild without it (it can run code)")
+    c.set_defaults(func=_collect)
+    add_commands(s)
+
+
+def _collect(args) -> int:
+    from moma.console import console, progress_bar
+    from moma.data import save_demos
+    from moma.experts import collect_demos, load_expert
+
+    expert = load_expert(args.expert, args.env, trusted=args.trusted)
+    with progress_bar(f"collecting {args.n} trajectories on {args.env}", args.n) as advance:
+        dataset = collect_demos(expert, args.env, args.n, seed=args.seed, deterministic=not args.stochastic, progress=advance)
+    save_demos(dataset, args.out)
+    r = dataset.returns
+    console.print(f"saved {args.out}: {len(dataset)} trajectories, {dataset.n_steps} steps, return {r.mean():.1f} +- {r.std():.1f}")
+    return 0
 
 
 def _train(args) -> int:
