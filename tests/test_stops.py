@@ -25,7 +25,7 @@ from moma.logging import MetricsLogger, read_jsonl, read_metrics
 FAMILIES = {
     "bc": ["bc", "--env", "Pendulum-v1", "--demos", "{demos}", "--steps", "400", "--log-every", "50",
            "--checkpoint-every", "100", "--eval-episodes", "1", "--hidden", "16,16"],
-    "sqil": ["sqil", "--env", "Pendulum-v1", "--demos", "{demos}", "--n-trajs", "2", "--total-timesteps", "400", "--eval-freq", "100",
+    "sqil": ["sqil", "--env", "Pendulum-v1", "--demos", "{demos}", "--n-trajectories", "2", "--total-timesteps", "400", "--eval-freq", "100",
              "--learning-starts", "50", "--gradient-steps", "2", "--train-freq", "8", "--batch-size", "32",
              "--hidden", "16,16", "--eval-episodes", "1"],
     "dagger": ["dagger", "--env", "CartPole-v1", "--expert", "{expert}", "--rounds", "3", "--steps", "50",

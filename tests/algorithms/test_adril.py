@@ -58,7 +58,7 @@ def test_unknown_field_and_missing_demos_are_clear(pendulum_demos, tmp_path):
 def test_cli(pendulum_demos, tmp_path):
     from moma.cli import main
 
-    rc = main(["train", "adril", "--env", "Pendulum-v1", "--demos", str(pendulum_demos), "--n-trajs", "2", "--total-timesteps", "200",
+    rc = main(["train", "adril", "--env", "Pendulum-v1", "--demos", str(pendulum_demos), "--n-trajectories", "2", "--total-timesteps", "200",
                "--eval-freq", "100", "--eval-episodes", "1", "--out", str(tmp_path), "--hidden", "16,16",
                "--learning-starts", "50", "--gradient-steps", "2", "--sampling", "balanced"])
     assert rc == 0

@@ -28,7 +28,7 @@ def test_moma_train_writes_a_run_folder(algo, demos, tmp_path):
     from moma.policies import load_policy
 
     out = tmp_path / algo
-    code = main(["train", algo, "--env", "Pendulum-v1", "--demos", str(demos), "--n-trajs", "3", "--seed", "1",
+    code = main(["train", algo, "--env", "Pendulum-v1", "--demos", str(demos), "--n-trajectories", "3", "--seed", "1",
                  "--steps", "40", "--log-every", "20", "--eval-episodes", "1", "--hidden", "16,16",
                  "--batch-size", "32", "--progress", "false", "--out", str(out)])
     assert code == 0
@@ -45,7 +45,7 @@ def test_moma_train_writes_a_run_folder(algo, demos, tmp_path):
 def test_train_errors_name_the_problem(demos, tmp_path):
     from moma.cli import main
 
-    code = main(["train", "bc", "--env", "Pendulum-v1", "--demos", str(demos), "--n-trajs", "9",
+    code = main(["train", "bc", "--env", "Pendulum-v1", "--demos", str(demos), "--n-trajectories", "9",
                  "--steps", "5", "--progress", "false", "--out", str(tmp_path / "x")])
     assert code != 0
 

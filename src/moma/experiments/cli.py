@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="worker processes (local) or CPUs (local Ray); default: one per core")
     rep.add_argument("--out", metavar="DIR", default=None,
                      help="the results store (default: moma-runs/FIGURE-SCALE)")
-    rep.add_argument("--retries", type=int, default=1, metavar="N",
+    rep.add_argument("--retries", type=_nonnegative, default=1, metavar="N",
                      help="times a run whose worker process died is tried again (default: %(default)s)")
     rep.add_argument("--no-progress", action="store_true", help="no progress bar (for logs and CI)")
     rep.add_argument("--trusted", action="store_true",
@@ -56,9 +56,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _reproduce(args: argparse.Namespace) -> int:
     from moma.experiments.runner import reproduce_figure
 
+    workers = _local_ray_workers(args) if args.executor == "ray" else args.workers
+
     try:
         summary, report = reproduce_figure(
-            args.figure, args.scale, args.executor, args.out, workers=args.workers,
+            args.figure, args.scale, args.executor, args.out, workers=workers,
             ray_address=args.ray_address, retries=args.retries, progress=not args.no_progress,
             trusted=args.trusted,
         )
@@ -84,8 +86,31 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError("must be at least 1")
+def _local_ray_workers(args: argparse.Namespace) -> int | None:
+    """--workers for a local Ray: at most one per core, as the local pool (a warning says so)."""
+    from moma.threads import available_cores
+
+    cores = available_cores()
+    if args.ray_address is None and args.workers is not None and args.workers > cores:
+        print(f"moma: warning: {args.workers} Ray workers asked for on {cores} cores: starting Ray with {cores} CPUs, "
+              "so that the runs never hold more threads than there are cores", file=sys.stderr)
+        return cores
+    return args.workers
+
+
+def _integer(text: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
     return value
+
+
+def _positive(text: str) -> int:
+    return _integer(text, 1)
+
+
+def _nonnegative(text: str) -> int:
+    return _integer(text, 0)

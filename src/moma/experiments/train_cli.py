@@ -124,7 +124,8 @@ def register(sub) -> None:
             q.add_argument("--demos", required=True, type=str, metavar="FILE",
                            help="demonstrations: moma's .npz, the paper's with --trusted, or minari:<dataset id>")
             q.add_argument("--trusted", action="store_true", help="allow pickle-based demo files (the paper's); only for files you trust")
-            default = getattr(cls.Config(), "n_trajectories", None)
+            field = next((f for f in dataclasses.fields(cls.Config) if f.name == "n_trajectories"), None)
+            default = field.default if field is not None else None
             q.add_argument("--n-trajectories", type=_scalar(int, False, minimum=1), default=None, metavar="K",
                            help=f"use the first K trajectories (default: {default if default else 'all'})")
         q.add_argument("--seed", type=_scalar(int, False, minimum=0), default=0, metavar="INT", help="seed of all randomness (default 0)")
