@@ -4,6 +4,7 @@ back through others (every import counts, at module level or inside a function).
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "moma"
@@ -49,6 +50,29 @@ def test_lower_layers_never_import_the_upper_ones():
     bad = sorted((m, d) for m, deps in import_graph().items() for d in deps
                  if m.startswith(LOWER) and d.startswith(UPPER))
     assert not bad, bad
+
+
+#: (importer, imported): a package of moma that must not import another, though both are LOWER
+WRONG_WAY = [("moma.data", "moma.experts")]  # the experts collect data; data knows nothing of them
+
+
+def test_no_wrong_way_imports_between_lower_layers():
+    graph = import_graph()
+    bad = sorted((m, d) for m, deps in graph.items() for d in deps for low, high in WRONG_WAY
+                 if (m == low or m.startswith(low + ".")) and (d == high or d.startswith(high + ".")))
+    assert not bad, bad
+
+
+def test_the_wrong_way_check_sees_an_import_inside_a_function(tmp_path, monkeypatch):
+    pkg = tmp_path / "moma"
+    (pkg / "data").mkdir(parents=True)
+    (pkg / "experts").mkdir()
+    for path in (pkg / "__init__.py", pkg / "data" / "__init__.py", pkg / "experts" / "__init__.py"):
+        path.write_text("")
+    (pkg / "data" / "cli.py").write_text("def f():\n    from moma.experts import load_expert\n")
+    monkeypatch.setattr(sys.modules[__name__], "SRC", pkg)
+    graph = import_graph()
+    assert "moma.experts" in graph["moma.data.cli"]
 
 
 def test_no_import_cycles():
