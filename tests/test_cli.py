@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from moma.cli import main
+from moma.errors import ConfigError
 
 
 def test_help_lists_the_commands(capsys):
@@ -86,3 +87,135 @@ def test_demo_end_to_end(tmp_path, capsys, cartpole_expert_dir):
         assert (out / png).stat().st_size > 1000
     assert "report at" in capsys.readouterr().out
     assert main(["demo", "--sections", "nonsense", "--out", str(out)]) == 1
+
+
+# -- moma train's options: did you mean, choices, the same checks as from Python -----------------
+
+
+def _usage_error(capsys, argv):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    return capsys.readouterr().err.splitlines()[-1]
+
+
+@pytest.mark.parametrize("argv, hint", [
+    (["train", "adril", "--env", "Pendulum-v1", "--demos", "d.npz", "--steps", "600"], "--steps: did you mean --total-timesteps?"),
+    (["train", "bc", "--env", "Pendulum-v1", "--demos", "d.npz", "--learning-rate", "1e-3"], "--learning-rate: did you mean --lr?"),
+    (["train", "advil", "--env", "Pendulum-v1", "--demos", "d.npz", "--learning-rate", "1e-3"], "--learning-rate: did you mean --lr-pi?"),
+    (["train", "sqil", "--env", "Pendulum-v1", "--demos", "d.npz", "--eval-every=100"], "--eval-every: did you mean --eval-freq?"),
+    (["train", "gail", "--env", "Pendulum-v1", "--demos", "d.npz", "--hidden-discrete", "8"], "--hidden-discrete: did you mean --discrete-hidden?"),
+    (["train", "bc", "--env", "Pendulum-v1", "--demos", "d.npz", "--n-trajs", "3"], "--n-trajs: did you mean --n-trajectories?"),
+    (["train", "bc", "--env", "Pendulum-v1", "--demos", "d.npz", "--batchsize", "3"], "--batchsize: did you mean --batch-size?"),
+    (["expert", "train", "CartPole-v1", "--total-timesteps", "5"], "--total-timesteps: did you mean --steps?"),
+])
+def test_an_unknown_option_gets_did_you_mean(capsys, argv, hint):
+    line = _usage_error(capsys, argv)
+    assert line.startswith(f"moma {' '.join(argv[:2]) if argv[0] == 'train' else 'expert train'}: error: unrecognized arguments: ")
+    assert line.endswith(hint)
+
+
+def test_an_unknown_option_with_no_likely_one_is_refused_as_before(capsys):
+    line = _usage_error(capsys, ["train", "bc", "--env", "E", "--demos", "d.npz", "--zzzz", "1"])
+    assert line == "moma train bc: error: unrecognized arguments: --zzzz 1"
+
+
+def test_train_help_lists_the_string_choices(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "daequil", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--bc-loss {auto,ce,mse,mse-pairwise}" in text and "one of: ftrl, bc" in text
+    assert "--demo-labels {actions,headings}" in text
+
+
+def test_the_cli_refuses_what_python_refuses_in_the_same_words(tmp_path, capsys):
+    import moma
+
+    with pytest.raises(ConfigError) as err:
+        moma.BC.Config(lr=float("inf"))
+    demos = tmp_path / "d.npz"
+    for value in ("inf", "-inf", "nan"):
+        assert main(["train", "bc", "--env", "Pendulum-v1", "--demos", str(demos), f"--lr={value}"]) == 1
+        line = capsys.readouterr().err.splitlines()[0]
+        assert line.startswith("moma: error: ConfigError: bc: lr: expected a")
+    assert main(["train", "bc", "--env", "Pendulum-v1", "--demos", str(demos), "--lr", "inf"]) == 1
+    assert capsys.readouterr().err.splitlines()[0] == f"moma: error: ConfigError: {err.value}"
+    assert not (tmp_path / "runs").exists()
+
+
+def test_bool_words_mean_the_same_everywhere():
+    from moma.cli import build_parser
+
+    parse = build_parser().parse_args
+    args = parse(["train", "bc", "--env", "E", "--demos", "d.npz", "--normalize-obs", "no", "--n-trajectories", "2"])
+    assert args.normalize_obs is False and args.n_trajectories == 2
+    for bad in (["--n-trajectories", "0"], ["--seed", "-1"], ["--normalize-obs", "maybe"]):
+        with pytest.raises(SystemExit):
+            parse(["train", "bc", "--env", "E", "--demos", "d.npz", *bad])
+
+
+def test_train_reads_minari_ids_as_inspect_does(tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert main(["demos", "inspect", "minari:nope/none-v0"]) == 1
+    inspect = capsys.readouterr().err.splitlines()[0]
+    assert main(["train", "bc", "--env", "Pendulum-v1", "--demos", "minari:nope/none-v0", "--out", str(out)]) == 1
+    train = capsys.readouterr().err.splitlines()[0]
+    assert "no such demonstrations file" not in train
+    reason = inspect.split("minari:nope/none-v0", 1)[1]
+    assert reason and reason in train  # the same refusal, from the same reader
+
+
+# -- once and lazily -------------------------------------------------------------------------------
+
+_IMPORTS = """
+import json, sys
+{setup}
+print(json.dumps(sorted(m for m in sys.modules if m == "torch" or m.startswith(("stable_baselines3", "moma.algorithms.")))))
+"""
+
+
+def _imported_by(setup: str) -> list[str]:
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _IMPORTS.format(setup=setup)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+def test_help_imports_no_command_module():
+    setup = "from moma.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass"
+    assert _imported_by(setup) == []  # not even torch
+
+
+def test_demos_inspect_imports_neither_sb3_nor_the_learners(tmp_path):
+    from moma.data import save_demos
+    from tests.algorithms.test_offline import pendulum_data
+
+    path = tmp_path / "d.npz"
+    save_demos(pendulum_data(n_trajs=2).dataset, path)
+    setup = f"from moma.cli import main\nassert main(['demos', 'inspect', {str(path)!r}]) == 0"
+    assert [m for m in _imported_by(setup) if m != "torch"] == []
+
+
+def _whole_parser_imports() -> list[str]:
+    return _imported_by("from moma.cli import build_parser\nbuild_parser(lazy=False)")
+
+
+@pytest.mark.xfail(strict=True, reason="until the online Configs import without SB3")
+def test_the_whole_parser_imports_no_sb3():
+    assert not [m for m in _whole_parser_imports() if m.startswith("stable_baselines3")]
+
+
+def test_commands_list_what_their_modules_register():
+    import argparse
+
+    from moma.cli import COMMANDS, build_parser
+
+    def commands(parser):
+        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return {c.dest: c.help for c in action._choices_actions}
+
+    assert commands(build_parser()) == commands(build_parser(lazy=False))
+    assert commands(build_parser()) == {k: v for table in COMMANDS.values() for k, v in table.items()}

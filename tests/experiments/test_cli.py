@@ -117,3 +117,36 @@ def test_reproduce_trusted_reads_a_data_file_that_is_not_the_release(tmp_path, c
     assert st["state"] == "complete" and st["starts"] == 2  # the same run (same id), now read
     final = json.loads((tmp_path / "store" / "runs" / spec.run_id / "final.json").read_text())
     assert final["metrics"] == {"n": 1.0}
+
+
+@pytest.mark.parametrize("flag, value", [("--retries", "-3"), ("--workers", "0"), ("--retries", "two")])
+def test_reproduce_refuses_counts_below_their_range(capsys, flag, value):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["reproduce", "toy", flag, value])
+    assert exit_info.value.code == 2
+    assert f"argument {flag}:" in capsys.readouterr().err
+
+
+def test_a_local_ray_gets_at_most_one_worker_per_core(capsys, monkeypatch):
+    import argparse
+
+    from moma.experiments import cli
+    from moma.threads import available_cores
+
+    cores = available_cores()
+    args = argparse.Namespace(workers=cores + 6, ray_address=None)
+    assert cli._local_ray_workers(args) == cores
+    assert f"{cores + 6} Ray workers asked for on {cores} cores: starting Ray with {cores} CPUs" in capsys.readouterr().err
+    assert cli._local_ray_workers(argparse.Namespace(workers=cores, ray_address=None)) == cores
+    assert cli._local_ray_workers(argparse.Namespace(workers=None, ray_address=None)) is None
+    # a cluster's CPUs are the cluster's: --workers is passed as given
+    assert cli._local_ray_workers(argparse.Namespace(workers=cores + 6, ray_address="auto")) == cores + 6
+    assert capsys.readouterr().err == ""
+
+    seen = {}
+    monkeypatch.setattr("moma.experiments.runner.reproduce_figure",
+                        lambda *a, **kw: seen.update(kw) or (_ for _ in ()).throw(KeyboardInterrupt))
+    with pytest.raises(KeyboardInterrupt):
+        cli._reproduce(argparse.Namespace(figure="toy", scale="quick", executor="ray", out=None, workers=cores + 6,
+                                          ray_address=None, retries=0, no_progress=True, trusted=False))
+    assert seen["workers"] == cores and seen["retries"] == 0
