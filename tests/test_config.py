@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 
 import numpy as np
 import pytest
@@ -29,15 +30,15 @@ def config_classes():
 
 
 def first_field(cls, kind):
-    hints = __import__("typing").get_type_hints(cls)
-    return next(f.name for f in dataclasses.fields(cls) if hints[f.name] is kind)
+    """The first field of ``cls`` declared ``kind`` (None if it has none)."""
+    hints = typing.get_type_hints(cls)
+    return next((f.name for f in dataclasses.fields(cls) if hints[f.name] is kind), None)
 
 
 @pytest.mark.parametrize("cls", config_classes(), ids=lambda c: f"{c.__module__.rsplit('.', 1)[-1]}.{c.__name__}")
 def test_every_config_checks_its_types_when_built(cls):
     cls()  # the defaults are of their types
-    i, f, b = first_field(cls, int), first_field(cls, float), first_field(cls, bool) if any(
-        __import__("typing").get_type_hints(cls)[x.name] is bool for x in dataclasses.fields(cls)) else None
+    i, f, b = first_field(cls, int), first_field(cls, float), first_field(cls, bool)
     for bad, expected in [("100", "expected an integer, got '100'"), (100.5, "expected an integer, got 100.5"),
                           (True, "expected an integer, got True")]:
         with pytest.raises(ConfigError, match=f"{i}: {expected}"):
@@ -130,6 +131,15 @@ def test_a_subclass_checks_once_and_keeps_its_own_post_init():
             super().__post_init__()
             calls.append("child")
 
+    @dataclasses.dataclass(frozen=True)
+    class Plain(Child):  # no field of its own: Child's check still runs, before its ranges
+        def __post_init__(self):
+            calls.append("plain")
+            super().__post_init__()
+
+    with pytest.raises(ConfigError, match="x: expected an integer"):
+        Plain(x=1.5)
+    calls.clear()
     assert Child(y=math.inf).y == math.inf  # finite=False lets it be infinite
     assert calls == ["base", "child"]
     with pytest.raises(ConfigError, match="x: expected an integer"):

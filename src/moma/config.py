@@ -70,14 +70,15 @@ class _CheckedField(dataclasses.Field):
 
 
 def _check_when_built(cls: type) -> None:
-    """Run ``check_fields`` before ``cls``'s own ``__post_init__`` (once, at the outermost class:
-    a subclass's ``super().__post_init__()`` does not check again)."""
+    """Run ``check_fields`` before ``cls``'s own ``__post_init__`` (once, at the outermost checking
+    class: a subclass's ``super().__post_init__()`` does not check again)."""
     if cls.__dict__.get("_moma_checked"):
         return
     own = cls.__dict__.get("__post_init__")
 
     def __post_init__(self) -> None:
-        if type(self).__post_init__ is __post_init__:
+        outer = type(self).__post_init__
+        if outer is __post_init__ or not getattr(outer, "_moma_checks", False):
             check_fields(self)
         if own is not None:
             own(self)
@@ -88,6 +89,7 @@ def _check_when_built(cls: type) -> None:
                     break
 
     __post_init__.__doc__ = getattr(own, "__doc__", None)
+    __post_init__._moma_checks = True
     cls.__post_init__ = __post_init__
     cls._moma_checked = True
 
@@ -155,11 +157,6 @@ def check_value(value: Any, hint: Any, name: str, *, choices: tuple | None = Non
     if choices is not None and value not in choices:
         raise ConfigError(f"{name} must be {_or(choices)}, got {value!r}")
     return value
-
-
-def coerce(value: Any, hint: Any, name: str) -> Any:
-    """``check_value`` without choices (kept for callers that check a bare type)."""
-    return check_value(value, hint, name)
 
 
 def _coerce(value: Any, hint: Any, name: str, finite: bool) -> Any:
@@ -237,7 +234,7 @@ def replace_checked(config: Any, overrides: Mapping[str, Any] | None, where: str
     unknown = sorted(set(overrides) - names)
     if unknown:
         raise ConfigError(f"{where}: {cls.__module__.rsplit('.', 1)[-1]}'s Config has no field {', '.join(unknown)}")
-    if cls.__dict__.get("_moma_checked") or getattr(cls, "_moma_checked", False):
+    if getattr(cls, "_moma_checked", False):
         return dataclasses.replace(config, **overrides)  # it checks itself, with the learner's name
     hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}

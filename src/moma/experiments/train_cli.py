@@ -1,8 +1,11 @@
 """``moma train NAME``: one subcommand per algorithm, its options generated from the algorithm's Config.
 
 Every field of the Config is a typed option with the field's help (which names the paper's
-table); values are parsed and type-checked (``moma.config``) and range-checked (the Config's
-``__post_init__``) before anything runs. A run goes into a store (``--out``, default
+table) and its choices; values are parsed, then checked once by the Config itself, as from Python
+(``moma.config``: types, choices, finite numbers, then the Config's ranges), before anything runs.
+``--n-trajectories K`` takes the first K trajectories of ``--demos`` (a file or
+``minari:<dataset id>``). An option that does not exist gets "did you mean" (``moma.cli``). A run
+goes into a store (``--out``, default
 ``runs/train``) as one run of the experiment runner: ``status.json`` says where it is, rerunning
 the same command resumes it from its last checkpoint (after Ctrl-C, SIGTERM or a crash), a
 complete run is not trained again, and ``--overwrite`` starts it over.
