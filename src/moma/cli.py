@@ -107,10 +107,9 @@ class _Into:
         parser = self.action.choices.get(name)
         if parser is None:
             return self.action.add_parser(name, **kwargs)
-        kwargs.pop("help", None)
-        for key, value in kwargs.items():
+        kwargs.pop("help", None)  # moma --help showed COMMANDS' line
+        for key, value in kwargs.items():  # description, formatter_class, ...
             setattr(parser, key, value)
-        parser.lazy = None
         return parser
 
 
@@ -147,12 +146,11 @@ def build_parser(lazy: bool = True) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _REGISTRARS:
-        if not lazy or name not in COMMANDS:
-            _configure_threads()
         if lazy and name in COMMANDS:
             for command, help_text in COMMANDS[name].items():
                 sub.add_parser(command, help=help_text).lazy = (name, sub)
             continue
+        _configure_threads()  # the module may load torch
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as err:
