@@ -199,8 +199,35 @@ def test_demos_inspect_imports_neither_sb3_nor_the_learners(tmp_path):
     assert [m for m in _imported_by(setup) if m != "torch"] == []
 
 
+_WHOLE = """
+import argparse
+from moma.cli import build_parser
+
+def fill(parser):  # every command's module, every learner's options
+    parser.populate()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                fill(child)
+
+parser = build_parser(lazy=False)
+fill(parser)
+"""
+
+
 def _whole_parser_imports() -> list[str]:
-    return _imported_by("from moma.cli import build_parser\nbuild_parser(lazy=False)")
+    return _imported_by(_WHOLE)
+
+
+def test_the_whole_parser_holds_every_learner():
+    assert {f"moma.algorithms.{n}" for n in ("bc", "valuedice", "advil", "gail", "sqil", "adril", "dagger", "daequil")} <= set(
+        _whole_parser_imports())
+
+
+def test_train_of_one_learner_imports_that_learner_only():
+    setup = ("from moma.cli import main\ntry:\n    main(['train', 'bc', '--env', 'E', '--demos', 'd.npz', '--steps', 'x'])\n"
+             "except SystemExit:\n    pass")
+    assert [m for m in _imported_by(setup) if m != "torch"] == ["moma.algorithms.bc", "moma.algorithms.offline"]
 
 
 @pytest.mark.xfail(strict=True, reason="until the online Configs import without SB3")
@@ -219,3 +246,14 @@ def test_commands_list_what_their_modules_register():
 
     assert commands(build_parser()) == commands(build_parser(lazy=False))
     assert commands(build_parser()) == {k: v for table in COMMANDS.values() for k, v in table.items()}
+
+
+def test_train_help_lines_are_the_learners_docstrings_read_without_importing_them():
+    import importlib
+
+    from moma.algorithms import LEARNERS
+    from moma.experiments import train_cli
+
+    for name, (module, _) in LEARNERS.items():
+        from_source = train_cli._module_doc(module)
+        assert from_source and from_source == (importlib.import_module(module).__doc__ or "").strip(), name

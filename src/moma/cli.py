@@ -18,11 +18,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import difflib
+import functools
 import importlib
 import signal
 import sys
 import threading
 import traceback
+from typing import Callable
 
 # Modules whose register(subparsers) adds subcommands, in the order --help lists them.
 _REGISTRARS = [
@@ -51,18 +53,18 @@ COMMANDS: dict[str, dict[str, str]] = {
 
 
 class MomaParser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` that fills itself from its module when first parsed (``COMMANDS``), and
-    whose unknown options get a "did you mean" naming the right one. Its subparsers are its kind."""
+    """An ``ArgumentParser`` that fills itself when first parsed or shown (``lazy``: a command's
+    module registering it, ``COMMANDS``; a learner's options, ``moma train NAME``), and whose unknown
+    options get a "did you mean" naming the right one. Its subparsers are its kind."""
 
-    lazy: tuple[str, argparse._SubParsersAction] | None = None  # (module, the action it registers into)
+    lazy: Callable[[], None] | None = None  # what fills this parser, until it is filled
     #: the learner whose options these are (``moma train NAME``), for its names in ``VOCABULARY``
     vocabulary_owner: str | None = None
 
     def populate(self) -> None:
-        if self.lazy is None:
-            return
-        module, action = self.lazy
-        _register(module, action)
+        fill, self.lazy = self.lazy, None
+        if fill is not None:
+            fill()
 
     def parse_known_args(self, args=None, namespace=None):
         self.populate()
@@ -148,7 +150,7 @@ def build_parser(lazy: bool = True) -> argparse.ArgumentParser:
     for name in _REGISTRARS:
         if lazy and name in COMMANDS:
             for command, help_text in COMMANDS[name].items():
-                sub.add_parser(command, help=help_text).lazy = (name, sub)
+                sub.add_parser(command, help=help_text).lazy = functools.partial(_register, name, sub)
             continue
         _configure_threads()  # the module may load torch
         try:

@@ -14,7 +14,10 @@ complete run is not trained again, and ``--overwrite`` starts it over.
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
+import functools
+import importlib.util
 import shutil
 import sys
 import types
@@ -111,31 +114,49 @@ def _show(value: Any) -> str:
 
 
 def register(sub) -> None:
-    from moma.algorithms import LEARNERS, get_learner
+    from moma.algorithms import LEARNERS
 
     p = sub.add_parser("train", help="train one of the paper's imitation learners",
                        description="Train an imitation learner; each algorithm lists its Config's fields as options.")
     s = p.add_subparsers(dest="algorithm", metavar="ALGORITHM", required=True)
-    for name in LEARNERS:
-        cls = get_learner(name)
-        doc = (sys.modules[cls.__module__].__doc__ or name).strip()
+    for name, (module, _) in LEARNERS.items():
+        doc = _module_doc(module) or name
         q = s.add_parser(name, help=doc.split("\n")[0], description=doc.split("\n\n")[0],
                          formatter_class=argparse.RawDescriptionHelpFormatter)
         q.vocabulary_owner = name  # "did you mean" reads this learner's replaced names (moma.cli)
-        q.add_argument("--env", required=True, help="environment id, e.g. HalfCheetahBulletEnv-v0 (moma envs lists them)")
-        if "demos" in cls.needs:
-            q.add_argument("--demos", required=True, type=str, metavar="FILE",
-                           help="demonstrations: moma's .npz, the paper's with --trusted, or minari:<dataset id>")
-            q.add_argument("--trusted", action="store_true", help="allow pickle-based demo files (the paper's); only for files you trust")
-            field = next((f for f in dataclasses.fields(cls.Config) if f.name == "n_trajectories"), None)
-            default = field.default if field is not None else None
-            q.add_argument("--n-trajectories", type=_scalar(int, False, minimum=1), default=None, metavar="K",
-                           help=f"use the first K trajectories (default: {default if default else 'all'})")
-        q.add_argument("--seed", type=_scalar(int, False, minimum=0), default=0, metavar="INT", help="seed of all randomness (default 0)")
-        q.add_argument("--out", type=Path, default=Path("runs") / "train", help="store folder; the run gets a folder of its own in it (default runs/train)")
-        q.add_argument("--overwrite", action="store_true", help="start the run over when the store already holds it (default: resume or skip)")
-        fields = add_config_options(q.add_argument_group(f"{name} config (moma.algorithms.{name}.Config)"), cls.Config, skip=RUN_OPTIONS)
-        q.set_defaults(func=lambda args, cls=cls, fields=tuple(fields): run(args, cls, fields))
+        if hasattr(q, "lazy"):  # moma's parser: the options (and the learner's module) load when parsed
+            q.lazy = functools.partial(add_learner_options, q, name)
+        else:
+            add_learner_options(q, name)
+
+
+def _module_doc(module: str) -> str:
+    """A module's docstring, read from its source: ``moma train --help`` imports no learner."""
+    if module in sys.modules:
+        return (sys.modules[module].__doc__ or "").strip()
+    spec = importlib.util.find_spec(module)
+    return (ast.get_docstring(ast.parse(Path(spec.origin).read_text(encoding="utf-8"))) or "").strip()
+
+
+def add_learner_options(q: argparse.ArgumentParser, name: str) -> None:
+    """The options of ``moma train NAME``: the run's, then one per field of the learner's Config."""
+    from moma.algorithms import get_learner
+
+    cls = get_learner(name)
+    q.add_argument("--env", required=True, help="environment id, e.g. HalfCheetahBulletEnv-v0 (moma envs lists them)")
+    if "demos" in cls.needs:
+        q.add_argument("--demos", required=True, type=str, metavar="FILE",
+                       help="demonstrations: moma's .npz, the paper's with --trusted, or minari:<dataset id>")
+        q.add_argument("--trusted", action="store_true", help="allow pickle-based demo files (the paper's); only for files you trust")
+        field = next((f for f in dataclasses.fields(cls.Config) if f.name == "n_trajectories"), None)
+        default = field.default if field is not None else None
+        q.add_argument("--n-trajectories", type=_scalar(int, False, minimum=1), default=None, metavar="K",
+                       help=f"use the first K trajectories (default: {default if default else 'all'})")
+    q.add_argument("--seed", type=_scalar(int, False, minimum=0), default=0, metavar="INT", help="seed of all randomness (default 0)")
+    q.add_argument("--out", type=Path, default=Path("runs") / "train", help="store folder; the run gets a folder of its own in it (default runs/train)")
+    q.add_argument("--overwrite", action="store_true", help="start the run over when the store already holds it (default: resume or skip)")
+    fields = add_config_options(q.add_argument_group(f"{name} config (moma.algorithms.{name}.Config)"), cls.Config, skip=RUN_OPTIONS)
+    q.set_defaults(func=lambda args, cls=cls, fields=tuple(fields): run(args, cls, fields))
 
 
 def run(args: argparse.Namespace, cls: type, fields: tuple[str, ...]) -> int:
