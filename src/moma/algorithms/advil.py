@@ -17,7 +17,7 @@ last healthy policy, with no environment needed.
 
 Usage::
 
-    moma train advil --env HalfCheetahBulletEnv-v0 --demos demos.npz --trusted --n-trajs 5 --seed 0
+    moma train advil --env HalfCheetahBulletEnv-v0 --demos demos.npz --trusted --n-trajectories 5 --seed 0
 
 or ``train(cfg, data, seeds)`` for several seeds stacked in one process.
 """
@@ -56,9 +56,9 @@ class Settings:
     normalize_eps: float = field(1e-3, "added to the expert std when normalising (released code)")
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions (C.3: as the baselines)")
     hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions (released code)")
-    squash: str = field("none", "policy output: 'none' (released code: raw, clipped at the env) or 'tanh'")
-    init: str = field("orthogonal", "weight init of both networks: 'orthogonal' (released code) or 'torch'")
-    ortho_gram: str = field("columns", "orthogonal regulariser on W^T W ('columns', released code) or W W^T ('rows')")
+    squash: str = field("none", "policy output: 'none' (released code: raw, clipped at the env) or 'tanh'", choices=("none", "tanh"))
+    init: str = field("orthogonal", "weight init of both networks: 'orthogonal' (released code) or 'torch'", choices=("orthogonal", "torch"))
+    ortho_gram: str = field("columns", "orthogonal regulariser on W^T W ('columns', released code) or W W^T ('rows')", choices=("columns", "rows"))
     early_stop: bool = field(False, "stop when the collapse detector fires and keep its chosen policy")
     collapse_threshold: float = field(8.0, "collapse detector: a spike moves more than this many robust sigmas")
     collapse_spikes: int = field(2, "collapse detector: spikes within its window that make a collapse")
@@ -81,8 +81,6 @@ class AdVILStack(O.OfflineStack):
     nets, optimizers = ("pi", "f"), ("opt_pi", "opt_f")
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
-        if cfg.squash not in ("none", "tanh"):
-            raise O.ConfigError(f"AdVIL squash must be 'none' or 'tanh', got {cfg.squash!r}")
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         hidden = cfg.hidden_discrete if data.discrete else cfg.hidden
         self.hidden = tuple(hidden)

@@ -7,7 +7,7 @@ cross-entropy. No entropy or L2 term (Table 7); 100k gradient steps (Table 6) at
 
 Usage::
 
-    moma train bc --env HalfCheetahBulletEnv-v0 --demos demos.npz --trusted --n-trajs 25
+    moma train bc --env HalfCheetahBulletEnv-v0 --demos demos.npz --trusted --n-trajectories 25
 """
 
 from __future__ import annotations
@@ -32,13 +32,13 @@ class Settings:
     steps: int = field(100_000, "gradient steps (Table 6: 100k)")
     batch_size: int = field(32, "minibatch size (imitation's BC default)")
     lr: float = field(1e-3, "Adam learning rate (imitation's BC default)")
-    loss: str = field("mse", "continuous actions: 'mse' or 'gaussian' (log-likelihood)")
+    loss: str = field("mse", "continuous actions: 'mse' or 'gaussian' (log-likelihood)", choices=("mse", "gaussian"))
     entropy_weight: float = field(0.0, "entropy bonus of the Gaussian loss (Table 7: 0)")
     l2_weight: float = field(0.0, "L2 weight penalty (Table 7: 0)")
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions")
     hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions")
-    activation: str = field("relu", "hidden activation: 'relu' (C.2) or 'tanh' (SB3's policy, which the authors' BC ran)")
-    init: str = field("torch", "weight init: 'torch' (nn.Linear's) or 'orthogonal'")
+    activation: str = field("relu", "hidden activation: 'relu' (C.2) or 'tanh' (SB3's policy, which the authors' BC ran)", choices=("relu", "tanh"))
+    init: str = field("torch", "weight init: 'torch' (nn.Linear's) or 'orthogonal'", choices=("torch", "orthogonal"))
     normalize_obs: bool = field(True, "normalise states with the expert data")
     normalize_eps: float = field(1e-3, "added to the expert std when normalising")
 
@@ -56,8 +56,6 @@ class BCStack(O.OfflineStack):
     nets, optimizers = ("pi",), ("opt",)
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
-        if cfg.loss not in ("mse", "gaussian"):
-            raise O.ConfigError(f"BC loss must be 'mse' or 'gaussian', got {cfg.loss!r}")
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         self.hidden = tuple(cfg.hidden_discrete if data.discrete else cfg.hidden)
         self.gaussian = cfg.loss == "gaussian" and not data.discrete

@@ -23,7 +23,7 @@ nu through a gradient reversal, so one pass gives nu dJ/dnu and pi -dJ/dpi).
 Defaults: the released code's flags (batch 256, gamma 0.99, nu lr 1e-3, actor lr 1e-5, 500k
 updates). Usage::
 
-    moma train valuedice --env HalfCheetahBulletEnv-v0 --demos demos.npz --trusted --n-trajs 5
+    moma train valuedice --env HalfCheetahBulletEnv-v0 --demos demos.npz --trusted --n-trajectories 5
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ class Settings:
     gp_weight: float = field(10.0, "nu gradient-penalty weight (released code: nu_reg)")
     grad_target: float = field(1.0, "target norm of nu's gradient on interpolates (released code)")
     ortho_weight: float = field(1e-4, "actor orthogonal regularisation (released code)")
-    init_states: str = field("all", "initial states: 'all' expert states (released code) or 'first' of each trajectory")
+    init_states: str = field("all", "initial states: 'all' expert states (released code) or 'first' of each trajectory", choices=("all", "first"))
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions (released code)")
     hidden_discrete: tuple[int, ...] = field((64, 64), "hidden sizes, discrete actions (released code)")
     normalize_obs: bool = field(True, "normalise states with the expert data (released code)")
@@ -88,8 +88,6 @@ class ValueDICEStack(O.OfflineStack):
     nets, optimizers = ("pi", "nu"), ("opt_pi", "opt_nu")
 
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
-        if cfg.init_states not in ("all", "first"):
-            raise O.ConfigError(f"init_states must be 'all' or 'first', got {cfg.init_states!r}")
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         self.hidden = tuple(cfg.hidden_discrete if data.discrete else cfg.hidden)
         tr = data.dataset.transitions()
