@@ -49,7 +49,7 @@ COMMANDS: dict[str, dict[str, str]] = {
         "report": "build the plots and the markdown/HTML report of a results store",
     },
     "moma.experiments.train_cli": {"train": "train one of the paper's imitation learners"},
-    "moma.results": {"results": "copy finished runs' records into a results tree"},
+    "moma.results": {"results": "the results tree: records of finished runs"},
     "moma.demo": {"demo": "the main job: expert, demonstrations, evaluation and a report, in minutes"},
 }
 
