@@ -69,7 +69,7 @@ class EvalResult:
 
 def evaluate(
     policy: Any,
-    env_id: str,
+    env: Any,
     n_episodes: int = 10,
     seed: int = DEFAULT_EVAL_SEED,
     n_envs: int | None = None,
@@ -82,24 +82,27 @@ def evaluate(
 ) -> EvalResult:
     """Evaluate any actor (moma policy or expert, SB3 model, callable) over ``n_episodes``.
 
+    ``env``: an id (with ``env_kwargs``), a ``gymnasium.Env`` instance (its episodes then run one
+    after the other on it, and it stays open) or a factory; see ``moma.envs.as_env_source``.
     ``expert_return`` defaults to the paper's expert return for the environment when known."""
     from moma.envs import env_info
+    from moma.envs.source import as_env_source
 
-    if expert_return is None and env_info(env_id) is not None:
-        expert_return = env_info(env_id).expert_return
+    source = as_env_source(env, **(env_kwargs or {}))
+    if expert_return is None and env_info(source) is not None:
+        expert_return = env_info(source).expert_return
     episodes = run_episodes(
         policy,
-        env_id,
+        source,
         n_episodes,
         seed=seed,
         n_envs=n_envs,
         deterministic=deterministic,
         actor_obs=actor_obs,
-        env_kwargs=env_kwargs,
         progress=progress,
     )
     return EvalResult(
-        env_id=env_id,
+        env_id=str(source),
         returns=tuple(float(e.ret) for e in episodes),
         lengths=tuple(len(e.trajectory) for e in episodes),
         seeds=tuple(int(e.trajectory.meta["seed"]) for e in episodes),

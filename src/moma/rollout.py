@@ -26,15 +26,19 @@ if TYPE_CHECKING:  # pragma: no cover
     from moma.experts.interactive import InteractiveExpert
 
 
-def as_action_fn(actor: Any, deterministic: bool = True, rng: np.random.Generator | None = None) -> Callable[[np.ndarray], np.ndarray]:
-    """A batched ``obs -> actions`` function for any kind of actor."""
+def as_action_fn(actor: Any, deterministic: bool = True, rng: np.random.Generator | None = None,
+                 spaces: tuple | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """A batched ``obs -> actions`` function for any kind of actor. A plain callable may act on a
+    batch or on one observation (``moma.experts.base.batched`` tells which, given ``spaces``)."""
     if hasattr(actor, "act"):
         return lambda obs: actor.act(obs, deterministic=deterministic, rng=rng)
     if hasattr(actor, "predict"):
         return lambda obs: actor.predict(obs, deterministic=deterministic)[0]
     if callable(actor):
-        return actor
-    raise TypeError(f"cannot act with {type(actor).__name__}: expected act(), predict() or a callable")
+        from moma.experts.base import batched
+
+        return batched(actor, *(spaces or (None, None)))
+    raise ConfigError(f"cannot act with {type(actor).__name__}: expected act(), predict() or a callable")
 
 
 @dataclass
@@ -50,7 +54,7 @@ class Episode:
 
 def run_episodes(
     actor: Any,
-    env_id: str,
+    env: Any,
     n_episodes: int,
     seed: int = 0,
     n_envs: int | None = None,
@@ -62,14 +66,19 @@ def run_episodes(
     progress: Callable[[int], None] | None = None,
     max_steps: int | None = None,
 ) -> list[Episode]:
-    """Play ``n_episodes`` episodes; return them in seed order with full trajectories."""
-    from moma.envs import make_env
+    """Play ``n_episodes`` episodes; return them in seed order with full trajectories.
+
+    ``env``: anything ``moma.envs.as_env_source`` takes (with ``env_kwargs`` for an id). A
+    ``gymnasium.Env`` instance plays every episode itself, one after the other, and stays open."""
+    from moma.envs.source import as_env_source
 
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
-    n_envs = min(n_episodes, n_envs or min(n_episodes, 8))
-    act = as_action_fn(actor, deterministic=deterministic, rng=rng)
-    envs = [make_env(env_id, **(env_kwargs or {})) for _ in range(n_envs)]
+    source = as_env_source(env, **(env_kwargs or {}))
+    n_envs = min(n_episodes, n_envs or min(n_episodes, 8)) if source.copies else 1
+    envs = [source.make() for _ in range(n_envs)]
+    act = as_action_fn(actor, deterministic=deterministic, rng=rng,
+                       spaces=(envs[0].observation_space if actor_obs is None else None, envs[0].action_space))
     results: list[Episode | None] = [None] * n_episodes
     # per-copy episode state
     episode_of = [-1] * n_envs
@@ -143,25 +152,25 @@ def _finish(buf: dict, terminated: bool, truncated: bool, seed: int, info: dict,
 
 # -- interactive rounds ---------------------------------------------------------------------------
 
-def learner_view(env_id: str) -> Callable[[np.ndarray], np.ndarray]:
+def learner_view(env: Any) -> Callable[[np.ndarray], np.ndarray]:
     """Maps a batch of full states to what the learner sees (TruncateObservation: the first dims)."""
     from moma.envs import make_env
 
-    env = make_env(env_id)
+    made = make_env(env)
     try:
-        keep = env.get_wrapper_attr("keep")
+        keep = made.get_wrapper_attr("keep")
     except AttributeError:
-        raise ConfigError(f"{env_id}: a beta mixture with an expert that reads the full state needs a "
+        raise ConfigError(f"{env}: a beta mixture with an expert that reads the full state needs a "
                           "TruncateObservation environment") from None
     finally:
-        env.close()
+        made.close()
     return lambda full: np.asarray(full)[..., :keep]
 
 
 def collect_round(
     learner: Any,
     expert: InteractiveExpert,
-    env_id: str,
+    env: Any,
     n_episodes: int,
     round_index: int,
     seed: int,
@@ -174,41 +183,61 @@ def collect_round(
     beta: at each step the expert's action is executed with probability beta, the learner's
     otherwise (1: an expert rollout, where the executed actions are the labels; ``learner`` may
     then be None). The learner's actions at the visited states are recorded when it exists.
+
+    Every answer of the expert is checked against the action space before it is executed or
+    stored (``moma.experts.interactive.check_labels``): a wrong count, shape or dtype, or a
+    discrete label that is not an action, is refused naming the round and the state; a Box label
+    outside the bounds is clipped, and ``RoundData.clipped_labels`` counts them.
     """
+    from moma.envs.source import as_env_source
+    from moma.experts.interactive import check_labels
+
     if not 0.0 <= beta <= 1.0:
         raise ConfigError(f"beta must lie in [0, 1], got {beta}")
     if learner is None and beta < 1.0:
         raise ConfigError("a round with beta < 1 needs a learner")
     rng = rng if rng is not None else np.random.default_rng(seed)
+    source = as_env_source(env)
+    action_space = source.spaces()[1]
     reads = expert.reads
+    clipped = 0
+
+    def ask(states: np.ndarray, where: str) -> np.ndarray:
+        nonlocal clipped
+        labels, n_clipped = check_labels(expert.label(states, rng), action_space, len(states), where)
+        clipped += n_clipped
+        return labels
+
+    during = f"round {round_index} (a label asked during the rollout)"
     if beta >= 1.0:
-        actor, actor_obs = (lambda obs: expert.label(obs, rng)), reads
+        actor, actor_obs = (lambda obs: ask(obs, during)), reads
     elif beta <= 0.0:
         actor, actor_obs = as_action_fn(learner), None
     else:
-        view = learner_view(env_id) if reads is not None else (lambda x: x)
+        view = learner_view(source) if reads is not None else (lambda x: x)
         learner_act = as_action_fn(learner)
 
         def actor(obs):
             a_learner = np.asarray(learner_act(view(obs)))
-            a_expert = np.asarray(expert.label(obs, rng)).reshape(a_learner.shape).astype(a_learner.dtype)
+            a_expert = ask(obs, during).reshape(a_learner.shape).astype(a_learner.dtype)
             pick = rng.random(len(obs)) < beta
             return np.where(pick.reshape((-1,) + (1,) * (a_learner.ndim - 1)), a_expert, a_learner)
 
         actor_obs = reads
-    episodes = run_episodes(actor, env_id, n_episodes, seed=seed, actor_obs=actor_obs, progress=progress)
+    episodes = run_episodes(actor, source, n_episodes, seed=seed, actor_obs=actor_obs, progress=progress)
     obs = np.concatenate([e.trajectory.obs[: len(e.trajectory.acts)] for e in episodes])
     executed = np.concatenate([e.trajectory.acts for e in episodes])
     full = None
     if episodes[0].full_obs is not None:
         full = np.concatenate([e.full_obs[: len(e.trajectory.acts)] for e in episodes])
     if reads is not None and full is None:
-        raise ConfigError(f"the expert reads info[{reads!r}] but {env_id} does not provide it")
+        raise ConfigError(f"the expert reads info[{reads!r}] but {source} does not provide it")
     expert_in = full if reads is not None else obs
     if beta >= 1.0:
         labels = executed  # the expert's own rollouts: its executed actions are the labels
     else:
-        labels = np.asarray(expert.label(expert_in, rng)).reshape(executed.shape).astype(executed.dtype)
+        clipped = 0  # what is stored: the labels of the visited states
+        labels = ask(expert_in, f"round {round_index}").reshape(executed.shape).astype(executed.dtype)
     learner_actions = None if learner is None else np.asarray(as_action_fn(learner)(obs)).reshape(executed.shape)
     return RoundData(
         obs=obs.astype(np.float32),
@@ -218,4 +247,5 @@ def collect_round(
         round=round_index,
         returns=np.array([e.ret for e in episodes]),
         beta=float(beta),
+        clipped_labels=clipped,
     )

@@ -104,8 +104,9 @@ def make_sb3_vec_env(env_id: str, n_envs: int = 1):
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from moma.envs import make_env
+    from moma.envs import as_env_source, make_env
 
+    as_env_source(env_id).need_copies("an online learner", "it keeps its training envs open while it evaluates on others")
     make_env(env_id).close()  # a clear ConfigError for an unknown id
     return DummyVecEnv([lambda: Monitor(make_env(env_id)) for _ in range(n_envs)])
 

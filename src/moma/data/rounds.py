@@ -18,7 +18,8 @@ class RoundData:
     exposes one (else None); learner_actions, expert_actions: (n, *act_shape) (discrete: (n,));
     round: the round's index; returns: the rollout episodes' returns (of the behaviour policy);
     beta: the probability with which the expert's action was executed at each step (1: the
-    expert's own rollouts, whose labels are the executed actions). Frozen: change a field with
+    expert's own rollouts, whose labels are the executed actions); clipped_labels: how many of
+    the expert's Box labels lay outside the action bounds and were clipped to them. Frozen: change a field with
     ``dataclasses.replace``, which checks it again.
     """
 
@@ -29,6 +30,7 @@ class RoundData:
     round: int
     returns: np.ndarray
     beta: float = 0.0
+    clipped_labels: int = 0
 
     def __post_init__(self):
         n = len(self.obs)

@@ -83,39 +83,57 @@ def env_info(env_id: str) -> EnvInfo | None:
     return ENVS.get(env_id)
 
 
-def make_env(env_id: str, seed: int | None = None, **kwargs) -> gym.Env:
-    """Make one environment; with ``seed``, reset it once with that seed so its spaces are seeded too."""
+def make_env(env, seed: int | None = None, **kwargs) -> gym.Env:
+    """Make one environment from an id (``gymnasium.make(env, **kwargs)``) or anything
+    ``moma.envs.as_env_source`` takes (a factory's new copy, an instance lent as is); with
+    ``seed``, reset it once with that seed so its spaces are seeded too."""
     register_moma_envs()
-    try:
-        env = gym.make(env_id, **kwargs)
-    except gym.error.Error as err:
-        known = ", ".join(ENVS)
-        raise ConfigError(f"cannot make environment {env_id!r}: {err}. moma's environments: {known}") from None
+    if type(env) is not str:
+        from moma.envs.source import as_env_source
+
+        made = as_env_source(env, **kwargs).make()
+    else:
+        try:
+            made = gym.make(env, **kwargs)
+        except gym.error.Error as err:
+            known = ", ".join(ENVS)
+            raise ConfigError(f"cannot make environment {env!r}: {err}. moma's environments: {known}") from None
     if seed is not None:
-        env.reset(seed=seed)
-        env.action_space.seed(seed)
-    return env
+        made.reset(seed=seed)
+        made.action_space.seed(seed)
+    return made
 
 
-def make_vec_env(env_id: str, n_envs: int, seed: int | None = None, **kwargs) -> gym.vector.SyncVectorEnv:
+def make_vec_env(env, n_envs: int, seed: int | None = None, **kwargs) -> gym.vector.SyncVectorEnv:
     """``n_envs`` copies in a SyncVectorEnv with autoreset disabled (callers reset finished copies
-    with the seeds they choose, so an episode's seed never depends on how many copies run)."""
+    with the seeds they choose, so an episode's seed never depends on how many copies run).
+    ``env``: an id (with ``kwargs``), a factory, or an instance when ``n_envs`` is 1."""
+    from moma.envs.source import as_env_source
+
     register_moma_envs()
     if n_envs < 1:
         raise ConfigError(f"n_envs must be at least 1, got {n_envs}")
-    make_env(env_id).close()  # fail early with a clear error on a bad id
-    vec = gym.vector.SyncVectorEnv(
-        [functools.partial(gym.make, env_id, **kwargs) for _ in range(n_envs)],
-        autoreset_mode=gym.vector.AutoresetMode.DISABLED,
-    )
+    source = as_env_source(env, **kwargs)
+    if n_envs > 1:
+        source.need_copies("a vector env", f"{n_envs} copies")
+    make_env(source).close()  # fail early with a clear error on a bad id
+    vec = gym.vector.SyncVectorEnv([source.make for _ in range(n_envs)], autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     if seed is not None:
         vec.action_space.seed(seed)
     return vec
 
 
+def env_spaces(env) -> tuple[gym.Space, gym.Space]:
+    """The observation and action spaces of an environment (an id's: made once, then cached)."""
+    if type(env) is not str:
+        from moma.envs.source import as_env_source
+
+        return as_env_source(env).spaces()
+    return _id_spaces(env)
+
+
 @functools.cache
-def env_spaces(env_id: str) -> tuple[gym.Space, gym.Space]:
-    """The observation and action spaces of an environment (made once, then cached)."""
+def _id_spaces(env_id: str) -> tuple[gym.Space, gym.Space]:
     env = make_env(env_id)
     spaces = (env.observation_space, env.action_space)
     env.close()

@@ -12,7 +12,7 @@ from moma.rollout import run_episodes
 
 def collect_demos(
     expert: Any,
-    env_id: str,
+    env: Any,
     n_trajs: int,
     seed: int = 0,
     n_envs: int | None = None,
@@ -24,9 +24,12 @@ def collect_demos(
 
     Each trajectory keeps its final observation, rewards, how it ended, its seed and return. An
     expert that reads the full state of a truncated environment (``EnvInfo.expert_obs``) is fed
-    ``info["full_obs"]``; the stored observations are what the learner sees."""
+    ``info["full_obs"]``; the stored observations are what the learner sees. ``env``: an id, a
+    ``gymnasium.Env`` instance or a factory (``moma.envs.as_env_source``); the Dataset records its id."""
     from moma.envs.registry import expert_reads
+    from moma.envs.source import as_env_source
 
+    env_id = as_env_source(env)
     episodes = run_episodes(
         expert,
         env_id,
@@ -45,7 +48,7 @@ def collect_demos(
     returns = np.array([t.ret for t in trajs])
     return Dataset(
         trajs,
-        env_id=env_id,
+        env_id=str(env_id),
         meta={
             "expert": repr(expert),
             "seed": seed,

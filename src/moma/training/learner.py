@@ -79,15 +79,10 @@ class CallbackList(Callback):
 
 
 def env_id_of(env: Any) -> str:
-    """An environment id from an id or a Gymnasium env made from a registered id."""
-    if isinstance(env, str):
-        if not env:
-            raise ConfigError("env: expected an environment id, got an empty string")
-        return env
-    spec = getattr(getattr(env, "unwrapped", env), "spec", None) or getattr(env, "spec", None)
-    if spec is not None and getattr(spec, "id", None):
-        return str(spec.id)
-    raise ConfigError(f"env: expected an environment id or a Gymnasium env made by gymnasium.make, got {type(env).__name__}")
+    """``env`` (an id, a Gymnasium env or a factory) as a ``moma.envs.EnvSource``: a str, its id."""
+    from moma.envs.source import as_env_source
+
+    return as_env_source(env)
 
 
 class Learner(ABC):
@@ -209,7 +204,7 @@ class Learner(ABC):
         meta = {
             "format": LEARNER_FORMAT, "format_version": LEARNER_FORMAT_VERSION,
             "learner": f"{type(self).__module__}:{type(self).__qualname__}", "name": self.name,
-            "env_id": self.env_id, "seed": self.seed, "step": self.step, "unit": self.unit,
+            "env_id": str(self.env_id), "env": self.env_id.record(), "seed": self.seed, "step": self.step, "unit": self.unit,
             "config": config_to_json(self.config),
             # an expert object cannot be saved: load() then needs it again
             "expert": None if self.expert is None else (self.expert if isinstance(self.expert, str) else repr(self.expert)),
@@ -229,9 +224,11 @@ class Learner(ABC):
         return path
 
     @classmethod
-    def load(cls: type[L], path: str | os.PathLike, *, expert: Any = None, demos: Any = None) -> L:
+    def load(cls: type[L], path: str | os.PathLike, *, expert: Any = None, demos: Any = None, env: Any = None) -> L:
         """A learner saved by ``save``, ready to continue. Interactive learners whose expert is not
-        named by their config (an object given as ``expert=``) need it given again."""
+        named by their config (an object given as ``expert=``) need it given again, and so does a
+        learner built on a ``gymnasium.Env`` instance or a factory its ``env=`` (never rebuilt
+        from the id alone)."""
         from moma.training.state import load_state_bytes
 
         path = Path(path)
@@ -247,13 +244,27 @@ class Learner(ABC):
                               "give it again: load(path, expert=...)")
         if expert is None and isinstance(meta.get("expert"), str) and not meta.get("expert_object"):
             expert = meta["expert"]
-        learner = target(meta["env_id"], demos=demos if demos is not None else saved_demos, expert=expert,
+        learner = target(_saved_env(meta, env, path), demos=demos if demos is not None else saved_demos, expert=expert,
                          config=config, seed=int(meta["seed"]))
         learner.load_state_dict(load_state_bytes(state, f"{path}: state.pt"))
         return learner
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(env={self.env_id!r}, seed={self.seed}, step={self.step} {self.unit})"
+
+
+def _saved_env(meta: dict, env: Any, path: Path) -> Any:
+    """The env to rebuild a saved learner on: ``env`` when given, else its recorded id and kwargs."""
+    record = meta.get("env") if isinstance(meta.get("env"), dict) else {"id": meta["env_id"], "kind": "id", "kwargs": {}}
+    if env is not None:
+        return env
+    if record.get("kind") != "id" or not isinstance(record.get("kwargs"), dict):
+        what = {"instance": "a gymnasium.Env instance", "factory": "a factory"}.get(record.get("kind"), "kwargs JSON cannot hold")
+        raise ConfigError(f"{path}: this {meta['name']} learner was built on {what} ({meta['env_id']}), which the file "
+                          "cannot hold; give the environment again: load(path, env=...)")
+    from moma.envs.source import as_env_source
+
+    return as_env_source(meta["env_id"], **record["kwargs"])
 
 
 def read_learner_file(path: Path) -> tuple[dict, bytes, Any]:
