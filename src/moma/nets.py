@@ -4,7 +4,13 @@
 - ``mlp``: an ``nn.Sequential`` of Linear layers;
 - ``StackedMLP``: S independent trainable MLPs as stacked tensors (the offline learners' S seeds);
 - ``stack_mlps`` / ``stacked_mlp``: K frozen ``mlp`` s evaluated in one ``baddbmm`` per layer
-  (DAeQuIL's discriminators of every round).
+  (DAeQuIL's discriminators of every round);
+- ``resolve_device``: what ``device="auto" | "cpu" | "cuda"`` means for every learner, and
+  ``place``, which moves a stacked core to its device.
+
+Networks are initialised on the CPU from CPU generators whatever the device, so a seed gives the
+same initial weights on every device; minibatch indices and noise are drawn on the CPU too, and
+only the arithmetic moves.
 """
 
 from __future__ import annotations
@@ -31,6 +37,83 @@ def mlp(in_dim: int, out_dim: int, hidden: Sequence[int] = (256, 256), activatio
         layers += [nn.Linear(a, b), ACTIVATIONS[activation]()]
     layers.append(nn.Linear(sizes[-1], out_dim))
     return nn.Sequential(*layers)
+
+
+DEVICES = ("auto", "cpu", "cuda")
+
+
+def resolve_device(device: Any = "cpu", who: str = "device", types: Sequence[str] = ("cpu", "cuda")) -> torch.device:
+    """``"auto"`` (CUDA when this torch has a CUDA device, else the CPU: SB3's meaning), ``"cpu"``,
+    ``"cuda"`` or ``"cuda:N"`` (or a ``torch.device``) as a ``torch.device``; a ``ConfigError`` in
+    one line for CUDA where there is none, and for anything else. ``types``: the device types
+    ``who`` can run on (``"auto"`` picks CUDA only when it is one of them)."""
+    if isinstance(device, torch.device):
+        device = str(device)
+    if not isinstance(device, str) or not (device in DEVICES or device.startswith("cuda:")):
+        raise ConfigError(f"{who}: device must be one of {', '.join(DEVICES)} (or 'cuda:N'), got {device!r}")
+    if device == "auto":
+        return torch.device("cuda" if "cuda" in types and torch.cuda.is_available() else "cpu")
+    if device.startswith("cuda") and "cuda" not in types:
+        raise ConfigError(f"{who}: runs on the CPU only (its updates are small and per round); use device='cpu' or 'auto'")
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            built = f"built with CUDA {torch.version.cuda}" if torch.version.cuda else "a CPU-only build"
+            raise ConfigError(f"{who}: device {device!r} asked for, but torch {torch.__version__} ({built}) sees no CUDA "
+                              "device; use device='cpu' (or 'auto', which falls back to the CPU)")
+        try:
+            index = int(device.partition(":")[2] or 0)
+        except ValueError:
+            raise ConfigError(f"{who}: device {device!r} is not 'cuda' or 'cuda:N'") from None
+        if not 0 <= index < torch.cuda.device_count():
+            raise ConfigError(f"{who}: device {device!r}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return torch.device(device)
+
+
+def place(core: Any, device: torch.device) -> Any:
+    """Move a stacked core (an offline learner's ``Stack``) to ``device``, in place; returns it.
+
+    Every tensor it holds, directly or in a list, a ``StackedMLP`` or its data (``OfflineData``),
+    moves, once (a tensor held in two places is one tensor after). Trainable tensors stay leaves
+    that require a gradient, and its optimisers, which have taken no step yet, are pointed at the
+    moved ones. Its ``StackedRandomness`` keeps drawing on the CPU and hands its draws over to
+    ``device``. On the CPU nothing moves.
+    """
+    device = torch.device(device)
+    if device.type == "cpu":
+        return core
+    moved: dict[int, torch.Tensor] = {}
+
+    def tensor(t: torch.Tensor) -> torch.Tensor:
+        if id(t) not in moved:
+            moved[id(t)] = t.detach().to(device).requires_grad_(t.requires_grad) if t.is_leaf else t.to(device)
+        return moved[id(t)]
+
+    def move(value: Any) -> Any:
+        if isinstance(value, torch.Tensor):
+            return tensor(value)
+        if isinstance(value, list):
+            return [move(v) for v in value]
+        if isinstance(value, StackedMLP):
+            value.weights, value.biases = move(value.weights), move(value.biases)
+        elif hasattr(value, "generators") and hasattr(value, "draw"):  # StackedRandomness
+            value.device = device
+        elif getattr(type(value), "__dataclass_fields__", None) and hasattr(value, "obs"):  # OfflineData
+            for key, item in vars(value).items():
+                if isinstance(item, torch.Tensor):
+                    setattr(value, key, item.to(device))
+        return value
+
+    optimisers = [v for v in vars(core).values() if isinstance(v, torch.optim.Optimizer)]
+    for key, value in list(vars(core).items()):
+        if not isinstance(value, torch.optim.Optimizer):
+            setattr(core, key, move(value))
+    for opt in optimisers:
+        if opt.state:
+            raise ValueError("place: an optimiser that has taken steps cannot be moved this way")
+        for group in opt.param_groups:
+            group["params"] = [tensor(p) for p in group["params"]]
+    core.device = device
+    return core
 
 
 def linear_layers(module: nn.Module) -> list[nn.Linear]:

@@ -200,7 +200,7 @@ class GAIL(OnlineLearner):
         model = PPO(
             "MlpPolicy", venv, n_steps=cfg.n_steps, learning_rate=cfg.learning_rate, batch_size=cfg.batch_size,
             n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
-            policy_kwargs=dict(net_arch=list(hidden)), seed=self.seed, device="cpu", verbose=0,
+            policy_kwargs=dict(net_arch=list(hidden)), seed=self.seed, device=self.device, verbose=0,
         )
         return model, gail
 

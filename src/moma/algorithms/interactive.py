@@ -135,9 +135,11 @@ class InteractiveLearner(Learner):
 
     unit = "rounds"
     needs = ("expert",)
+    device_types = ("cpu",)  # a few thousand samples per round: the CPU
 
-    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
-        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
+    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0,
+                 device: Any = "cpu"):
+        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed, device=device)
         if expert is None or isinstance(expert, str):  # a name or a path: "auto", "paper", "forest", a zip
             self.labeler = resolve_expert(self.config.expert if expert is None else expert, self.env_id)
         else:

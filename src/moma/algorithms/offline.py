@@ -35,7 +35,7 @@ import torch
 
 from moma.data import ActionScaler, Dataset, Normalizer, load_demos
 from moma.errors import ConfigError
-from moma.nets import StackedMLP, generator  # noqa: F401  (the offline learners' networks)
+from moma.nets import StackedMLP, generator, place, resolve_device  # noqa: F401  (the offline learners' networks)
 from moma.training.learner import CallbackList, Learner
 
 log = logging.getLogger(__name__)
@@ -254,7 +254,7 @@ def fit(
                     sums[key] = value if key not in sums else sums[key] + value
             step += chunk
             advance(chunk)
-            means = {k: (v / chunk).numpy().astype(np.float64) for k, v in sums.items()}
+            means = {k: (v / chunk).cpu().numpy().astype(np.float64) for k, v in sums.items()}
             if on_chunk is not None and on_chunk(step, means):
                 break
     return step, time.time() - t0
@@ -273,6 +273,7 @@ class StackedRandomness:
         from moma.seeding import minibatch_seed
 
         self.generators = [generator(minibatch_seed(s, offset)) for s in seeds]
+        self.device: torch.device | None = None  # where the draws go (moma.nets.place sets it)
 
     def draw(self, chunk: int, n: int, batch_size: int, extra: Callable | None = None) -> dict[str, torch.Tensor]:
         per: list[dict[str, torch.Tensor]] = []
@@ -281,7 +282,7 @@ class StackedRandomness:
             if extra is not None:
                 d.update(extra(g, chunk))
             per.append(d)
-        return {k: torch.stack([d[k] for d in per], dim=1) for k in per[0]}
+        return {k: torch.stack([d[k] for d in per], dim=1).to(self.device) for k in per[0]}
 
     def state_dict(self) -> list[torch.Tensor]:
         return [g.get_state() for g in self.generators]
@@ -314,11 +315,12 @@ class OfflineLearner(Learner):
     needs = ("demos",)
     Stack: ClassVar[type]
 
-    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
-        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
+    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0,
+                 device: Any = "cpu"):
+        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed, device=device)
         cfg = self.config
         self.data = prepare_data(self.demos, self.env_id, normalize_obs=cfg.normalize_obs, normalize_eps=cfg.normalize_eps)
-        self.core = self.Stack(cfg, self.data, [self.seed])
+        self.core = place(self.Stack(cfg, self.data, [self.seed]), self.device)
         self.detector = self.core.make_detector() if hasattr(self.core, "make_detector") else None
         self._step = 0
         self._pending: list | None = None  # [chunk of draws, next index]
@@ -327,11 +329,12 @@ class OfflineLearner(Learner):
         self.choice: str = "last"
 
     @classmethod
-    def train_stacked(cls, cfg: Any, data: OfflineData, seeds: Sequence[int] = (0,), on_chunk=None) -> Any:
+    def train_stacked(cls, cfg: Any, data: OfflineData, seeds: Sequence[int] = (0,), on_chunk=None, device: Any = "cpu") -> Any:
         """Train len(seeds) networks of ``Stack`` in this process on prepared ``data``, for
-        ``cfg.steps`` updates (seed k draws exactly as a run of that seed alone); returns the
-        stack (``stack.policy(k)`` is seed k's policy)."""
-        stack = cls.Stack(cfg, data, seeds)
+        ``cfg.steps`` updates (seed k draws exactly as a run of that seed alone) on ``device``
+        (``moma.nets.resolve_device``); returns the stack (``stack.policy(k)`` is seed k's policy)."""
+        device = resolve_device(device, cls.name)  # before any work: a missing CUDA fails in one line
+        stack = place(cls.Stack(cfg, data, seeds), device)
         fit(stack, cfg.steps, log_every=cfg.log_every, on_chunk=on_chunk, progress=cfg.progress, description=cls.name)
         return stack
 
@@ -361,7 +364,7 @@ class OfflineLearner(Learner):
                     self._pending[1] = pos + take
                     continue
                 self._pending = None
-                means = {k: float((v / chunk).numpy().astype(np.float64)[0]) for k, v in self._sums.items()}
+                means = {k: float((v / chunk).cpu().numpy().astype(np.float64)[0]) for k, v in self._sums.items()}
                 self._sums = {}
                 self.last_metrics = means
                 collapsed = self._watch(means)

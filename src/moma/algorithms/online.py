@@ -121,8 +121,9 @@ class OnlineLearner(Learner):
     unit = "env steps"
     needs = ("demos",)
 
-    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
-        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
+    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0,
+                 device: Any = "cpu"):
+        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed, device=device)
         from moma.envs import env_spaces
 
         self.observation_space, self.action_space = env_spaces(self.env_id)
@@ -223,4 +224,4 @@ class OffPolicyLearner(OnlineLearner):
     def build(self):
         rows = expert_rows(self.demos, self.action_space)
         kwargs = type(self).buffer_kwargs(self.config, rows)
-        return make_offpolicy_learner(self.env_id, self.config, self.seed, kwargs), None
+        return make_offpolicy_learner(self.env_id, self.config, self.seed, kwargs, device=self.device), None

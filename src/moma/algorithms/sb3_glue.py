@@ -69,14 +69,15 @@ def boltzmann_dqn_policy(temperature: float = 1.0):
     return BoltzmannDQNPolicy
 
 
-def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, buffer_kwargs: dict, n_envs: int = 1):
+def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, buffer_kwargs: dict, n_envs: int = 1, device: Any = "cpu"):
     """SAC (Box actions) or soft Q-learning DQN (Discrete) on a DummyVecEnv, with
-    ``ImitationReplayBuffer(**buffer_kwargs)`` as the replay buffer and no logger output yet."""
+    ``ImitationReplayBuffer(**buffer_kwargs)`` as the replay buffer and no logger output yet, on
+    ``device`` (a resolved ``torch.device``: ``moma.nets.resolve_device``)."""
     from stable_baselines3 import DQN, SAC
 
     env = make_sb3_vec_env(env_id, n_envs)
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
-    kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device="cpu", verbose=0)
+    kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device=device, verbose=0)
 
     def schedule(initial: float):
         return LinearSchedule(initial, cfg.restart_every, cfg.total_timesteps) if cfg.lr_schedule == "linear" else initial

@@ -26,9 +26,13 @@ from moma.experts.sb3 import SB3Expert, load_sb3_expert
 from moma.files import open_regular, open_zip
 
 
-def load_expert(spec: str | Path, env_id: str | None = None, trusted: bool = False) -> Expert:
+def load_expert(spec: str | Path, env_id: str | None = None, trusted: bool = False, device="cpu") -> Expert:
     """The expert ``spec`` names (see the module docstring); ``trusted`` only matters for SB3 zips
-    that moma cannot rebuild without unpickling."""
+    that moma cannot rebuild without unpickling. ``device`` (``"auto"``, ``"cpu"``, ``"cuda"``):
+    where an SB3 expert acts; moma policies and the paper's zips act on the CPU."""
+    from moma.nets import resolve_device
+
+    device = resolve_device(device, "expert loading")
     from moma.envs import env_info
 
     spec_str = str(spec)
@@ -66,7 +70,7 @@ def load_expert(spec: str | Path, env_id: str | None = None, trusted: bool = Fal
     if version is None or version.startswith("0."):
         # 2021 zips (SB3 0.x; some carry no version file)
         return load_paper_expert(path, env_id=None if reads_full else env_id)
-    return load_sb3_expert(path, None if reads_full else env_id, trusted=trusted)
+    return load_sb3_expert(path, None if reads_full else env_id, trusted=trusted, device=device)
 
 
 __all__ = [

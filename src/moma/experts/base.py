@@ -13,7 +13,7 @@ from typing import Any, Callable, Protocol, runtime_checkable
 import gymnasium as gym
 import numpy as np
 
-from moma.errors import ConfigError
+from moma.errors import ConfigError, MomaError
 
 
 @runtime_checkable
@@ -49,7 +49,8 @@ class batched:
     Otherwise it is called on the batch's first observation: when that gives one action, it acts
     on one observation and is called row by row (``lambda o: int(o[2] > 0)``). When neither works
     the first call raises a ``ConfigError`` saying what an expert must accept. The choice is made
-    once; the probe calls the function once or twice more than a batch needs.
+    once; a batched function is called exactly once per batch, the probe included (a stochastic
+    expert draws as it would unwrapped), a per-observation one once more on the first batch.
     """
 
     def __init__(self, fn: Callable[[np.ndarray], np.ndarray], observation_space: gym.Space | None = None,
@@ -76,18 +77,23 @@ class batched:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)
         if self.per_observation is None:
-            self.per_observation = self._probe(obs)
+            self.per_observation, first = self._probe(obs)
+            if not self.per_observation:
+                return np.asarray(first)  # the batch's answer: a batched function is called once per batch
         if self.per_observation:
             return np.stack([np.asarray(self.fn(o)) for o in obs])
         return np.asarray(self.fn(obs))
 
-    def _probe(self, obs: np.ndarray) -> bool:
+    def _probe(self, obs: np.ndarray) -> tuple[bool, Any]:
+        """(acts on one observation, the batch's answer when it acts on batches)."""
         name = getattr(self.fn, "__qualname__", type(self.fn).__name__)
         try:
             out = self.fn(obs)
             if self._fits(out, len(obs)):
-                return False
+                return False, out
             batch_says = f"on a batch of {len(obs)} it returned shape {np.shape(out)}"
+        except MomaError:  # moma's own refusal (a checked label) is an answer, not a shape to guess
+            raise
         except Exception as err:  # a per-observation function indexes a batch wrongly: try one observation
             batch_says = f"on a batch of {len(obs)} it raised {type(err).__name__}: {str(err)[:80]}"
         try:
@@ -96,7 +102,7 @@ class batched:
             one_says = f"on one observation it raised {type(err).__name__}: {str(err)[:80]}"
         else:
             if self._fits(one, None):
-                return True
+                return True, None
             one_says = f"on one observation it returned shape {np.shape(one)}"
         space = "" if self.action_space is None else f" (action space {self.action_space})"
         raise ConfigError(f"expert {name}: {EXPERT_CONTRACT}{space}; {batch_says}, and {one_says}")

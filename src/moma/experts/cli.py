@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 EXPERT_HELP = "'paper' (the paper's released expert for --env), 'forest' (scripted), or a path to a zip or expert folder"
+DEVICES = ("auto", "cpu", "cuda")  # moma.nets.DEVICES, without importing torch for --help
 TRUSTED_HELP = "let SB3's loader unpickle an SB3 zip that moma cannot rebuild without it (it can run code: only for files you trust)"
 
 
@@ -24,6 +25,7 @@ def register(sub) -> None:
     t.add_argument("--trusted", action="store_true",
                    help="resume from checkpoints in --out that moma's expert training did not record writing "
                    "(SB3 unpickles them, which can run code: only for files you trust)")
+    t.add_argument("--device", default="cpu", choices=DEVICES, help="where SB3 trains: auto (CUDA when present), cpu or cuda (default cpu)")
     t.set_defaults(func=_train)
 
     e = s.add_parser("evaluate", help="J(pi) of an expert or policy over N seeded episodes")
@@ -33,6 +35,7 @@ def register(sub) -> None:
     e.add_argument("--seed", type=int, default=None, help="seed of the first episode (default: moma's evaluation seed)")
     e.add_argument("--stochastic", action="store_true", help="sample actions instead of acting deterministically")
     e.add_argument("--trusted", action="store_true", help=TRUSTED_HELP)
+    e.add_argument("--device", default="cpu", choices=DEVICES, help="where an SB3 expert acts: auto, cpu or cuda (default cpu)")
     e.set_defaults(func=_evaluate)
 
     c = s.add_parser("convert", help="convert a 2021 paper expert zip into a moma policy file")
@@ -59,6 +62,7 @@ def _train(args) -> int:
         checkpoint_every=args.checkpoint_every,
         progress_bar=not args.no_progress,
         trusted=args.trusted,
+        device=args.device,
     )
     import json
 
@@ -76,7 +80,7 @@ def _evaluate(args) -> int:
     from moma.evaluation import DEFAULT_EVAL_SEED, evaluate
     from moma.experts import load_expert
 
-    expert = load_expert(args.expert, args.env, trusted=args.trusted)
+    expert = load_expert(args.expert, args.env, trusted=args.trusted, device=args.device)
     actor_obs = expert_reads(args.env, expert)
     with progress_bar(f"evaluating on {args.env}", args.episodes) as advance:
         result = evaluate(

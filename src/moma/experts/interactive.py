@@ -114,7 +114,7 @@ def check_labels(labels: Any, action_space: gym.Space, n: int, where: str) -> tu
             values = labels.astype(np.float64)
             bad = np.flatnonzero(~np.isfinite(values) | (values != np.round(values)))
             if len(bad):
-                raise DataError(f"{where}, state {bad[0]}: the expert's label {labels[bad[0]]!r} is not an integer, "
+                raise DataError(f"{where}, state {bad[0]}: the expert's label {labels[bad[0]].item()!r} is not an integer, "
                                 f"as an action of {action_space} must be (it is refused, not truncated)")
             labels = values.astype(np.int64)
         start, size = int(action_space.start), int(action_space.n)

@@ -79,14 +79,18 @@ class _NeedsTrust(DataError):
     """An SB3 zip that moma cannot rebuild without SB3's unpickling loader."""
 
 
-def load_sb3_expert(path: str | os.PathLike, env_id: str | None = None, trusted: bool = False) -> SB3Expert:
+def load_sb3_expert(path: str | os.PathLike, env_id: str | None = None, trusted: bool = False, device="cpu") -> SB3Expert:
     """An SB3 zip as an expert, without unpickling (see the module docstring). With ``env_id``
     the spaces are checked against the environment's. ``trusted=True`` lets SB3's own loader,
-    which unpickles parts of the file, read a zip that moma cannot rebuild."""
+    which unpickles parts of the file, read a zip that moma cannot rebuild. ``device``: where its
+    policy acts (``moma.nets.resolve_device``)."""
+    from moma.nets import resolve_device
+
+    device = resolve_device(device, "expert loading")
     path = Path(path)
     data, state = _read_sb3_zip(path)
     try:
-        return _rebuild(path, data, state, env_id)
+        return _rebuild(path, data, state, env_id, device)
     except _NeedsTrust as err:
         if not trusted:  # a plain DataError: the CLI prints its class name
             raise DataError(
@@ -95,7 +99,7 @@ def load_sb3_expert(path: str | os.PathLike, env_id: str | None = None, trusted:
             ) from None
     import stable_baselines3 as sb3
 
-    model = getattr(sb3, sb3_algo_of(path, data)).load(path, device="cpu")
+    model = getattr(sb3, sb3_algo_of(path, data)).load(path, device=device)
     return SB3Expert(model, name=path.name)
 
 
@@ -141,7 +145,7 @@ def sb3_algo_of(path: str | os.PathLike, data: dict | None = None) -> str:
 # -- rebuilding the policy from the readable parts ----------------------------------------------
 
 
-def _rebuild(path: Path, data: dict, state: dict, env_id: str | None) -> SB3Expert:
+def _rebuild(path: Path, data: dict, state: dict, env_id: str | None, device=None) -> SB3Expert:
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.dqn.policies import DQNPolicy
@@ -161,7 +165,7 @@ def _rebuild(path: Path, data: dict, state: dict, env_id: str | None) -> SB3Expe
     except RuntimeError as err:
         first = str(err).splitlines()[1:2] or [str(err)]
         raise DataError(f"{path}: member 'policy.pth' does not fit the policy member 'data' describes ({first[0].strip()})") from None
-    policy.to(torch.device("cpu"))
+    policy.to(torch.device("cpu") if device is None else device)
     policy.set_training_mode(False)
     if kwargs.get("use_sde"):
         policy.reset_noise()  # as SB3's load does for gSDE models

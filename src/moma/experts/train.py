@@ -24,6 +24,7 @@ import re
 import warnings
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from moma.errors import ConfigError, DataError
 from moma.experts.presets import PRESETS, ExpertPreset, preset_for
@@ -127,7 +128,7 @@ def _checkpoints(**kwargs):
 
 
 def train_expert(
-    env_id: str,
+    env: Any,
     out_dir: str | Path,
     preset: str | ExpertPreset | None = None,
     total_timesteps: int | None = None,
@@ -138,19 +139,27 @@ def train_expert(
     eval_episodes: int = 10,
     verbose: int = 0,
     trusted: bool = False,
+    device: Any = "cpu",
 ) -> SB3Expert:
     """Train (or resume training) an SB3 expert; returns it. See the module docstring for files.
 
+    env: an id, or a factory (or, for a preset with one env, a ``gymnasium.Env`` instance): see
+    ``moma.envs.as_env_source``; its preset is the id's. device: ``"auto"``, ``"cpu"`` or
+    ``"cuda"`` (``moma.nets.resolve_device``); the checkpoints do not depend on it.
     trusted: resume from checkpoints in ``out_dir`` that moma did not record writing (SB3 unpickles
     them, which can run code: only for files you trust).
     """
+    from moma.nets import resolve_device
+
+    device = resolve_device(device, "expert training")  # before SB3 is imported: a bad device fails fast
     import stable_baselines3 as sb3
     from stable_baselines3.common.env_util import make_vec_env
 
-    from moma.envs import register_moma_envs
+    from moma.envs import as_env_source, register_moma_envs
     from moma.evaluation import evaluate
 
     register_moma_envs()
+    env_id = as_env_source(env)
     out_dir = Path(out_dir)
     if preset is None:
         preset = preset_for(env_id)
@@ -161,7 +170,9 @@ def train_expert(
     if total_timesteps is not None:
         preset = replace(preset, total_timesteps=int(total_timesteps))
     algo_cls = getattr(sb3, preset.algo)
-    env = make_vec_env(env_id, n_envs=preset.n_envs, seed=seed)
+    if preset.n_envs > 1:
+        env_id.need_copies("expert training", f"its preset {preset.name!r} runs {preset.n_envs} envs")
+    env = make_vec_env(str(env_id) if env_id.kind == "id" and not env_id.kwargs else env_id.make, n_envs=preset.n_envs, seed=seed)
     save_freq = max(1, checkpoint_every // preset.n_envs)
     checkpoint = _checkpoints(
         save_freq=save_freq,
@@ -172,13 +183,13 @@ def train_expert(
     found = _resume_files(out_dir, trusted) if resume else None
     if found is not None:
         done, saved, buffer = found
-        model = algo_cls.load(saved, env=env, device="cpu")
+        model = algo_cls.load(saved, env=env, device=device)
         if buffer is not None:
             model.load_replay_buffer(buffer)
     else:
         done = 0
         model = algo_cls(
-            "MlpPolicy", env, seed=seed, verbose=verbose, device="cpu", tensorboard_log=str(out_dir / "tb"), **preset.kwargs
+            "MlpPolicy", env, seed=seed, verbose=verbose, device=device, tensorboard_log=str(out_dir / "tb"), **preset.kwargs
         )
     remaining = preset.total_timesteps - done
     if remaining > 0:
@@ -195,7 +206,7 @@ def train_expert(
     atomic_write_json(
         out_dir / "expert.json",
         {
-            "env_id": env_id,
+            "env_id": str(env_id),
             "preset": preset.name,
             "algo": preset.algo,
             "total_timesteps": preset.total_timesteps,

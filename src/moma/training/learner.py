@@ -99,11 +99,16 @@ class Learner(ABC):
     needs: ClassVar[tuple[str, ...]] = ()
     #: env id -> config overrides (the paper's per-environment tables); ``config_for`` applies them
     presets: ClassVar[dict[str, dict[str, Any]]] = {}
+    #: the device types its updates can run on (``device="auto"`` takes CUDA only where listed)
+    device_types: ClassVar[tuple[str, ...]] = ("cpu", "cuda")
 
-    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
+    def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0,
+                 device: Any = "cpu"):
+        from moma.nets import resolve_device
         from moma.seeding import seed_everything
 
-        self.env_id = env_id_of(env)
+        self.env_id = env_id_of(env)  # a moma.envs.EnvSource: the str id, and how to make the env
+        self.device = resolve_device(device, type(self).name, self.device_types)
         if config is None:
             config = self.config_for(self.env_id)
         if not isinstance(config, self.Config):
@@ -224,11 +229,12 @@ class Learner(ABC):
         return path
 
     @classmethod
-    def load(cls: type[L], path: str | os.PathLike, *, expert: Any = None, demos: Any = None, env: Any = None) -> L:
+    def load(cls: type[L], path: str | os.PathLike, *, expert: Any = None, demos: Any = None, env: Any = None,
+             device: Any = "cpu") -> L:
         """A learner saved by ``save``, ready to continue. Interactive learners whose expert is not
         named by their config (an object given as ``expert=``) need it given again, and so does a
         learner built on a ``gymnasium.Env`` instance or a factory its ``env=`` (never rebuilt
-        from the id alone)."""
+        from the id alone). ``device``: where it continues (the file does not depend on it)."""
         from moma.training.state import load_state_bytes
 
         path = Path(path)
@@ -245,7 +251,7 @@ class Learner(ABC):
         if expert is None and isinstance(meta.get("expert"), str) and not meta.get("expert_object"):
             expert = meta["expert"]
         learner = target(_saved_env(meta, env, path), demos=demos if demos is not None else saved_demos, expert=expert,
-                         config=config, seed=int(meta["seed"]))
+                         config=config, seed=int(meta["seed"]), device=device)
         learner.load_state_dict(load_state_bytes(state, f"{path}: state.pt"))
         return learner
 
