@@ -85,8 +85,7 @@ def evaluate(
     ``env``: an id (with ``env_kwargs``), a ``gymnasium.Env`` instance (its episodes then run one
     after the other on it, and it stays open) or a factory; see ``moma.envs.as_env_source``.
     ``expert_return`` defaults to the paper's expert return for the environment when known."""
-    from moma.envs import env_info
-    from moma.envs.source import as_env_source
+    from moma.envs import as_env_source, env_info
 
     source = as_env_source(env, **(env_kwargs or {}))
     if expert_return is None and env_info(source) is not None:

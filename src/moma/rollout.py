@@ -6,7 +6,10 @@ An episode's seed never depends on how many copies run, so results are the same 
 copies. Only copies with an episode in progress are stepped.
 
 The actor is anything with ``act(obs, deterministic=...)`` (moma's experts and policies),
-``predict(obs, deterministic=...)`` (SB3 models) or a plain callable ``obs_batch -> actions``. With
+``predict(obs, deterministic=...)`` (SB3 models) or a plain callable, ``obs_batch -> actions`` or
+one observation -> one action (``moma.experts.base.batched`` tells which). The env is anything
+``moma.envs.as_env_source`` takes: an id, a factory, or an instance (which plays the episodes one
+after the other). With
 ``actor_obs="full_obs"`` the actor reads ``info["full_obs"]`` instead of the observation (an expert
 on the truncated LunarLander).
 """
@@ -70,7 +73,7 @@ def run_episodes(
 
     ``env``: anything ``moma.envs.as_env_source`` takes (with ``env_kwargs`` for an id). A
     ``gymnasium.Env`` instance plays every episode itself, one after the other, and stays open."""
-    from moma.envs.source import as_env_source
+    from moma.envs import as_env_source
 
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
@@ -189,7 +192,7 @@ def collect_round(
     discrete label that is not an action, is refused naming the round and the state; a Box label
     outside the bounds is clipped, and ``RoundData.clipped_labels`` counts them.
     """
-    from moma.envs.source import as_env_source
+    from moma.envs import as_env_source
     from moma.experts.interactive import check_labels
 
     if not 0.0 <= beta <= 1.0:

@@ -39,6 +39,20 @@ def test_a_per_observation_callable_is_vectorised(n):
     assert batch(obs).tolist() == act(obs).tolist() and batch.per_observation is False
 
 
+def test_a_batched_callable_is_called_once_per_batch_from_the_first():
+    """A stochastic expert draws as it would unwrapped: the probe's answer is the first batch's."""
+    calls = []
+
+    def expert(o):
+        calls.append(len(o))
+        return (o[:, 2] > 0).astype(np.int64)
+
+    act = batched(expert, CARTPOLE_OBS, TWO)
+    act(np.zeros((3, 4)))
+    act(np.zeros((2, 4)))
+    assert calls == [3, 2]
+
+
 def test_a_continuous_per_observation_callable_gives_actions_of_the_space():
     act = batched(lambda o: np.clip(o[:2], -1, 1), gym.spaces.Box(-5, 5, (3,)), UNIT)
     out = act(np.arange(9.0).reshape(3, 3))

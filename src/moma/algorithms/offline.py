@@ -413,6 +413,10 @@ class OfflineLearner(Learner):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.core.load_state_dict(state["core"])
         self._step, self._pending, self._sums = int(state["step"]), state["pending"], dict(state["sums"])
+        if self.device.type != "cpu":  # a state file is loaded on the CPU (moma.training.state)
+            self._sums = {k: v.to(self.device) for k, v in self._sums.items()}
+            if self._pending is not None:
+                self._pending[0] = {k: v.to(self.device) for k, v in self._pending[0].items()}
         self.last_metrics, self.stopped, self.choice = dict(state["last_metrics"]), bool(state["stopped"]), state["choice"]
         if self.detector is not None and state.get("detector") is not None:
             self.detector.load_state_dict(state["detector"])

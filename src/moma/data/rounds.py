@@ -19,8 +19,8 @@ class RoundData:
     round: the round's index; returns: the rollout episodes' returns (of the behaviour policy);
     beta: the probability with which the expert's action was executed at each step (1: the
     expert's own rollouts, whose labels are the executed actions); clipped_labels: how many of
-    the expert's Box labels lay outside the action bounds and were clipped to them. Frozen: change a field with
-    ``dataclasses.replace``, which checks it again.
+    the expert's Box labels lay outside the action bounds and were clipped to them. Frozen:
+    change a field with ``dataclasses.replace``, which checks it again.
     """
 
     obs: np.ndarray

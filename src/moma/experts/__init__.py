@@ -26,13 +26,17 @@ from moma.experts.sb3 import SB3Expert, load_sb3_expert
 from moma.files import open_regular, open_zip
 
 
-def load_expert(spec: str | Path, env_id: str | None = None, trusted: bool = False, device="cpu") -> Expert:
+def load_expert(spec: str | Path, env_id=None, trusted: bool = False, device="cpu") -> Expert:
     """The expert ``spec`` names (see the module docstring); ``trusted`` only matters for SB3 zips
     that moma cannot rebuild without unpickling. ``device`` (``"auto"``, ``"cpu"``, ``"cuda"``):
     where an SB3 expert acts; moma policies and the paper's zips act on the CPU."""
     from moma.nets import resolve_device
 
     device = resolve_device(device, "expert loading")
+    if env_id is not None:
+        from moma.envs import as_env_source
+
+        env_id = as_env_source(env_id)  # an id, an instance or a factory: its spaces and its id
     from moma.envs import env_info
 
     spec_str = str(spec)

@@ -27,7 +27,7 @@ def collect_demos(
     ``info["full_obs"]``; the stored observations are what the learner sees. ``env``: an id, a
     ``gymnasium.Env`` instance or a factory (``moma.envs.as_env_source``); the Dataset records its id."""
     from moma.envs.registry import expert_reads
-    from moma.envs.source import as_env_source
+    from moma.envs import as_env_source
 
     env_id = as_env_source(env)
     episodes = run_episodes(

@@ -80,7 +80,7 @@ class CallbackList(Callback):
 
 def env_id_of(env: Any) -> str:
     """``env`` (an id, a Gymnasium env or a factory) as a ``moma.envs.EnvSource``: a str, its id."""
-    from moma.envs.source import as_env_source
+    from moma.envs import as_env_source
 
     return as_env_source(env)
 
@@ -268,7 +268,7 @@ def _saved_env(meta: dict, env: Any, path: Path) -> Any:
         what = {"instance": "a gymnasium.Env instance", "factory": "a factory"}.get(record.get("kind"), "kwargs JSON cannot hold")
         raise ConfigError(f"{path}: this {meta['name']} learner was built on {what} ({meta['env_id']}), which the file "
                           "cannot hold; give the environment again: load(path, env=...)")
-    from moma.envs.source import as_env_source
+    from moma.envs import as_env_source
 
     return as_env_source(meta["env_id"], **record["kwargs"])
 
