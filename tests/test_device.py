@@ -91,3 +91,14 @@ def test_place_moves_nothing_on_the_cpu_and_keeps_the_optimisers_tensors():
                                                      for p in moved.params)
     assert all(a is b for a, b in zip(moved.opt.param_groups[0]["params"], moved.pi.parameters()))
     assert all(a is b for a, b in zip(moved.params, moved.pi.parameters()))
+
+
+@pytest.mark.parametrize("name", ["BC", "ValueDICE", "AdVIL", "GAIL", "SQIL", "AdRIL", "DAgger", "DAeQuIL"])
+def test_every_learner_takes_a_device_and_load_passes_it_on(name):
+    import inspect
+
+    cls = getattr(moma, name)
+    assert inspect.signature(cls).parameters["device"].default == "cpu"
+    assert inspect.signature(cls.load).parameters["device"].default == "cpu"
+    with pytest.raises(ConfigError, match="device must be one of auto, cpu, cuda"):
+        cls("CartPole-v1", demos="unused.npz", expert="unused", device="tpu")

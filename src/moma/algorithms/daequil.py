@@ -306,9 +306,10 @@ class DAeQuIL(InteractiveLearner):
     Config = Config
     presets = PRESETS
 
-    def __init__(self, env, *, demos=None, expert=None, config=None, seed: int = 0, moments: MomentMap | None = None):
+    def __init__(self, env, *, demos=None, expert=None, config=None, seed: int = 0, moments: MomentMap | None = None,
+                 device="cpu"):
         self.moments = moments
-        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
+        super().__init__(env, demos=demos, expert=expert, config=config, seed=seed, device=device)
 
     def make_core(self, first: RoundData) -> DAeQuILCore:
         return DAeQuILCore(self.config, self.env_id, first, self.seed, self.moments)
