@@ -69,14 +69,15 @@ def boltzmann_dqn_policy(temperature: float = 1.0):
     return BoltzmannDQNPolicy
 
 
-def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, buffer_kwargs: dict, n_envs: int = 1):
+def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, buffer_kwargs: dict, n_envs: int = 1, device: Any = "cpu"):
     """SAC (Box actions) or soft Q-learning DQN (Discrete) on a DummyVecEnv, with
-    ``ImitationReplayBuffer(**buffer_kwargs)`` as the replay buffer and no logger output yet."""
+    ``ImitationReplayBuffer(**buffer_kwargs)`` as the replay buffer and no logger output yet, on
+    ``device`` (a resolved ``torch.device``: ``moma.nets.resolve_device``)."""
     from stable_baselines3 import DQN, SAC
 
     env = make_sb3_vec_env(env_id, n_envs)
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
-    kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device="cpu", verbose=0)
+    kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device=device, verbose=0)
 
     def schedule(initial: float):
         return LinearSchedule(initial, cfg.restart_every, cfg.total_timesteps) if cfg.lr_schedule == "linear" else initial
@@ -104,8 +105,9 @@ def make_sb3_vec_env(env_id: str, n_envs: int = 1):
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from moma.envs import make_env
+    from moma.envs import as_env_source, make_env
 
+    as_env_source(env_id).need_copies("an online learner", "it keeps its training envs open while it evaluates on others")
     make_env(env_id).close()  # a clear ConfigError for an unknown id
     return DummyVecEnv([lambda: Monitor(make_env(env_id)) for _ in range(n_envs)])
 
