@@ -102,3 +102,35 @@ def test_every_learner_takes_a_device_and_load_passes_it_on(name):
     assert inspect.signature(cls.load).parameters["device"].default == "cpu"
     with pytest.raises(ConfigError, match="device must be one of auto, cpu, cuda"):
         cls("CartPole-v1", demos="unused.npz", expert="unused", device="tpu")
+
+
+@no_cuda
+def test_moma_train_with_cuda_without_cuda_is_one_line_before_any_work(tmp_path, capsys):
+    from moma.cli import main
+
+    demos = tmp_path / "demos.npz"
+    moma.save_demos(moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajs=2, seed=0), demos)
+    code = main(["train", "bc", "--env", "CartPole-v1", "--demos", str(demos), "--out", str(tmp_path / "runs"),
+                 "--device", "cuda", "--steps", "10"])
+    err = capsys.readouterr().err
+    assert code != 0 and "device 'cuda' asked for" in err and "Traceback" not in err
+    assert not (tmp_path / "runs").exists()  # refused before the store was made
+
+
+def test_moma_train_passes_its_device_to_the_learner(tmp_path, monkeypatch):
+    from moma.cli import main
+    from moma.experiments import trainers
+
+    seen, build = [], trainers.build_learner
+
+    def spy(spec, ctx=None):
+        learner = build(spec, ctx)
+        seen.append(learner.device)
+        return learner
+
+    monkeypatch.setattr(trainers, "build_learner", spy)
+    demos = tmp_path / "demos.npz"
+    moma.save_demos(moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajs=2, seed=0), demos)
+    assert main(["train", "bc", "--env", "CartPole-v1", "--demos", str(demos), "--out", str(tmp_path / "runs"),
+                 "--device", "auto", "--steps", "10", "--eval-episodes", "1"]) == 0
+    assert seen and str(seen[0]) == ("cuda" if torch.cuda.is_available() else "cpu")

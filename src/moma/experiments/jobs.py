@@ -30,13 +30,14 @@ from moma.training.run import RunLock, check_run_dir, empty_run_dir
 
 
 def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, capture: bool = True,
-             trusted: bool = False, overwrite: bool = False) -> dict[str, Any]:
+             trusted: bool = False, overwrite: bool = False, device: str = "cpu") -> dict[str, Any]:
     """The picklable description of one run that executors hand to ``execute_job``.
 
     trusted: a run whose spec pins its data file's SHA-256 (``trusted="sha256:..."``, the paper's
     figures) reads the file whatever its digest (``moma reproduce --trusted``). The spec, and so
     the run's id and folder, stay as they are: the same run, allowed to read another file.
     overwrite: start the run over (its folder emptied, once its lock is held) even when complete.
+    device: where the learner's networks run ("cpu", "cuda", "auto"); not part of the spec or id.
     """
     return {
         "spec": spec.to_dict(),
@@ -47,6 +48,7 @@ def make_job(spec: RunSpec, store: Store, num_threads: int | None = None, captur
         "capture": capture,
         "trusted": bool(trusted),
         "overwrite": bool(overwrite),
+        "device": str(device),
     }
 
 
@@ -92,6 +94,7 @@ def _execute_locked(job, spec: RunSpec, store: Store, run_dir: Path, status: dic
         # A checkpoint that cannot be loaded safely fails the run with what to do: starting over
         # would silently throw away its work.
         ctx = RunContext.open(run_dir, lock=lock, log=log, spec=spec, num_threads=threads)
+        ctx.device = job.get("device", "cpu")
         store.update_status(
             run_id,
             state="running",

@@ -154,6 +154,8 @@ def add_learner_options(q: argparse.ArgumentParser, name: str) -> None:
     q.add_argument("--seed", type=_scalar(int, False, minimum=0), default=0, metavar="INT", help="seed of all randomness (default 0)")
     q.add_argument("--out", type=Path, default=Path("runs") / "train", help="store folder; the run gets a folder of its own in it (default runs/train)")
     q.add_argument("--overwrite", action="store_true", help="start the run over when the store already holds it (default: resume or skip)")
+    q.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
+                   help="where the networks run: cpu (default), cuda, or auto (cuda when torch sees a GPU); not part of the run's id")
     fields = add_config_options(q.add_argument_group(f"{name} config (moma.algorithms.{name}.Config)"), cls.Config, skip=RUN_OPTIONS)
     q.set_defaults(func=lambda args, cls=cls, fields=tuple(fields): run(args, cls, fields))
 
@@ -174,6 +176,9 @@ def run(args: argparse.Namespace, cls: type, fields: tuple[str, ...]) -> int:
         if v is not None:
             overrides[f] = [x for part in v for x in part] if isinstance(v, list) else v
     cls.config_for(args.env, **overrides)  # a bad value or range fails here, before any work
+    from moma.nets import resolve_device
+
+    resolve_device(args.device, name, getattr(cls, "device_types", ("cpu", "cuda")))  # cuda without CUDA: one line, before any work
     demos = getattr(args, "demos", None)
     if demos is not None and not demos.startswith("minari:"):
         from moma.files import open_regular
@@ -187,7 +192,8 @@ def run(args: argparse.Namespace, cls: type, fields: tuple[str, ...]) -> int:
     run_dir = store.run_dir(spec.run_id)
     threads = configure_threads()  # one by default; $MOMA_THREADS to change it (moma.threads)
     # --overwrite empties the folder only once the run's lock is held (refused while another process has it)
-    outcome = execute_job(make_job(spec, store, num_threads=threads, capture=False, overwrite=args.overwrite))
+    outcome = execute_job(make_job(spec, store, num_threads=threads, capture=False, overwrite=args.overwrite,
+                                   device=args.device))
     if outcome["state"] == "failed":
         raise ConfigError(f"{name} failed: {outcome['error']} (run folder {run_dir}, log {run_dir / 'log.txt'})")
     if outcome["state"] == "busy":

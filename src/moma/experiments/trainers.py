@@ -28,7 +28,7 @@ def build_learner(spec: RunSpec, ctx: RunContext | None = None):
         k = spec.n_trajectories or getattr(cfg, "n_trajectories", None)
         if k:
             demos = demos.first(int(k))  # a DataError naming the file when it holds fewer
-    return cls(spec.env, demos=demos, config=cfg, seed=spec.seed)
+    return cls(spec.env, demos=demos, config=cfg, seed=spec.seed, device=getattr(ctx, "device", "cpu"))
 
 
 def train_run(spec: RunSpec, ctx: RunContext) -> dict[str, float]:
