@@ -31,6 +31,7 @@ import importlib
 import io
 import json
 import functools
+import inspect
 import os
 import random
 import tempfile
@@ -129,6 +130,12 @@ class _OwnRandomness(ABCMeta):
         finally:
             set_global_random_state(caller)
         return learner
+
+    @property
+    def __signature__(cls) -> inspect.Signature:
+        """``__init__``'s, so that ``help`` and ``inspect.signature`` show the learner's arguments, not ``__call__``'s."""
+        params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        return inspect.Signature(params)
 
 
 #: What runs on the learner's own generator state (each subclass's definitions are wrapped).
