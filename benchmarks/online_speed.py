@@ -53,7 +53,8 @@ def main() -> None:
     from stable_baselines3 import SAC
 
     from moma.algorithms import adril
-    from moma.algorithms.online import ExpertRows, ImitationReplayBuffer, make_offpolicy_learner, make_sb3_vec_env
+    from moma.algorithms.replay import ExpertRows
+    from moma.algorithms.sb3_glue import make_offpolicy_learner, make_sb3_vec_env
 
     cfg = adril.Config(learning_starts=0)
     env = make_sb3_vec_env(args.env)
@@ -65,7 +66,7 @@ def main() -> None:
     plain = SAC("MlpPolicy", env, learning_rate=7.3e-4, buffer_size=cfg.buffer_size, learning_starts=0, batch_size=cfg.batch_size,
                 tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                 policy_kwargs=dict(net_arch=list(cfg.hidden)), seed=0, device="cpu", verbose=0)
-    ours = make_offpolicy_learner(args.env, cfg, 0, adril.buffer_kwargs(cfg, expert))
+    ours = make_offpolicy_learner(args.env, cfg, 0, expert, adril.labels_for(cfg), round_length=cfg.f_update_freq)
     prefill(plain.replay_buffer, args.buffer_rows)
     prefill(ours.replay_buffer, args.buffer_rows)
 

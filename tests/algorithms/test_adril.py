@@ -69,13 +69,19 @@ def test_cli(pendulum_demos, tmp_path):
 
 
 def test_restarting_schedule_by_hand():
-    from moma.algorithms.online import LinearSchedule
+    from moma.algorithms.sb3_glue import LinearSchedule
 
-    plain, sawtooth = LinearSchedule(1.0), LinearSchedule(1.0, period=100, total_timesteps=400)
-    assert plain(0.25) == 0.25
-    # progress_remaining = 1 - steps / 400; the learning rate restarts at steps 100, 200, 300
-    for steps, lr in [(0, 1.0), (50, 0.5), (99, 0.01), (100, 1.0), (150, 0.5), (399, 0.01)]:
-        assert sawtooth(1.0 - steps / 400) == pytest.approx(lr)
+    clock = {"t": 0}
+    plain = LinearSchedule(1.0, 400).bind(lambda: clock["t"])
+    sawtooth = LinearSchedule(1.0, 400, period=100).bind(lambda: clock["t"])
+    # the rate follows the model's steps, whatever SB3's progress_remaining (here always 0.5)
+    for t, lr_plain, lr_saw in [(0, 1.0, 1.0), (50, 0.875, 0.5), (99, 0.7525, 0.01), (100, 0.75, 1.0), (150, 0.625, 0.5),
+                                (399, 0.0025, 0.01), (400, 0.0, 1.0), (800, 0.0, 1.0)]:
+        clock["t"] = t
+        assert plain(0.5) == pytest.approx(lr_plain) and sawtooth(0.5) == pytest.approx(lr_saw)
+    assert LinearSchedule(2.0, 400)(0.5) == 2.0  # unbound (SB3 building its optimisers): step 0
+    with pytest.raises(ValueError, match="horizon"):
+        LinearSchedule(1.0, 0)
 
 
 def test_restarts_warm_up_again_as_repeated_learn_calls_do(pendulum_demos, tmp_path):

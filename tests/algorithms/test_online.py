@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from moma.algorithms.online import ExpertRows, ImitationReplayBuffer, to_moma_policy
+from moma.algorithms.adril import GaussianKernelLabels, IndicatorLabels
+from moma.algorithms.replay import ExpertRows, ImitationReplayBuffer
+from moma.algorithms.sb3_glue import to_moma_policy
+from moma.algorithms.sqil import SQILLabels
 from moma.game.online import EXPERT_ROUND
 
 BOX_OBS = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
@@ -32,9 +35,21 @@ def add_learner_steps(buf: ImitationReplayBuffer, n: int, start: int = 0, timeou
         buf.add(obs, obs + 1, np.array([[0.1]], np.float32), np.array([123.0]), done, infos)
 
 
+def labeler(labels: str = "sqil", weighting: str = "count", reward_scale=None, kernel: str = "indicator", bandwidth: float = 1.0,
+            n_centres: int = 1024):
+    """SQIL's or AdRIL's labeler, as the learners build them."""
+    if labels == "sqil":
+        return SQILLabels()
+    if kernel == "gaussian":
+        return GaussianKernelLabels(bandwidth, n_centres)
+    return IndicatorLabels(weighting, reward_scale)
+
+
 def box_buffer(**kw) -> ImitationReplayBuffer:
     kw.setdefault("expert", make_expert(3))
-    return ImitationReplayBuffer(kw.pop("buffer_size", 100), BOX_OBS, BOX_ACT, device="cpu", **kw)
+    names = ("labels", "weighting", "reward_scale", "kernel", "bandwidth", "n_centres")
+    labels = labeler(**{k: kw.pop(k) for k in names if k in kw})
+    return ImitationReplayBuffer(kw.pop("buffer_size", 100), BOX_OBS, BOX_ACT, device="cpu", labeler=labels, **kw)
 
 
 def test_round_field_and_adril_labels_by_hand():
@@ -126,11 +141,11 @@ def test_authors_weighting_in_the_buffer_counts_trajectories_and_completed_episo
     np.testing.assert_allclose(buf.expert_rewards, [0.5, 0.5, 0.5])
     np.testing.assert_allclose(buf.rewards[:10, 0], [-0.5] * 4 + [0.0] * 6)
     with pytest.raises(Exception, match="trajectories"):
-        box_buffer(labels="adril", weighting="authors")  # ExpertRows without n_trajectories
+        box_buffer(labels="adril", weighting="authors").relabel()  # ExpertRows without n_trajectories
 
 
 def test_discrete_buffer():
-    buf = ImitationReplayBuffer(10, BOX_OBS, gym.spaces.Discrete(3), device="cpu", expert=make_expert(2, discrete=True), labels="sqil")
+    buf = ImitationReplayBuffer(10, BOX_OBS, gym.spaces.Discrete(3), device="cpu", expert=make_expert(2, discrete=True), labeler=SQILLabels())
     buf.add(np.zeros((1, 2), np.float32), np.zeros((1, 2), np.float32), np.array([[2]]), np.array([0.0]), np.array([False]), [{}])
     s = buf.sample(4)
     assert s.actions.shape == (4, 1)
@@ -163,8 +178,10 @@ def test_invalid_options_are_named():
 
     with pytest.raises(ConfigError, match="sampling"):
         box_buffer(sampling="uniform")
-    with pytest.raises(ConfigError, match="labels"):
-        box_buffer(labels="gail")
+    with pytest.raises(ConfigError, match="labeler must have setup"):
+        ImitationReplayBuffer(10, BOX_OBS, BOX_ACT, device="cpu", expert=make_expert(3), labeler="sqil")
+    with pytest.raises(ConfigError, match="weighting"):
+        IndicatorLabels("authorz")
 
 
 # -- end to end: a tiny learner through the trainer contract ----------------------------------------

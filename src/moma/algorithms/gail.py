@@ -1,11 +1,13 @@
 """GAIL: Generative Adversarial Imitation Learning (Ho and Ermon 2016; Table 8).
 
-SB3's PPO is the generator, on a vector env wrapped by ``GAILRewardWrapper``, which replaces the
-env's reward with ``-log(1 - D(s, a))`` (``moma.game.online.gail_reward``), D being the
-probability that (s, a) is the expert's. After each PPO rollout the discriminator (an MLP
+SB3's PPO is the generator, on a vector env whose reward is replaced with ``-log(1 - D(s, a))``
+(``GAILState.reward``, ``moma.game.online.gail_reward``; the wrapper is
+``moma.algorithms.sb3_glue.RewardWrapper``), D being the probability that (s, a) is the
+expert's. After each PPO rollout (``GAIL.after_rollout``) the discriminator (an MLP
 256 x 256 on expert-normalised s and a in [-1, 1], one-hot when discrete) takes logistic-regression
 steps on batches of ``expert_batch_size`` expert and as many generator pairs of that rollout, as
-the authors' ``imitation`` version did. PPO's ``train()`` is untouched; only its env's reward changes.
+the authors' ``imitation`` version did; its metrics go to the learner's next point. PPO's
+``train()`` is untouched; only its env's reward changes.
 
 Early termination (Ant, LunarLander) needs nothing special: the wrapper rewards each step, and PPO
 treats termination (no bootstrap) and time limits (bootstrap from the final observation) itself, so
@@ -22,10 +24,8 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from moma.algorithms.online import OnlineLearner, make_sb3_vec_env
+from moma.algorithms.online import OnlineLearner
 from moma.config import field
 from moma.errors import ConfigError
 from moma.game.online import gail_discriminator_loss, gail_reward
@@ -90,60 +90,6 @@ class Discriminator(torch.nn.Module):
         return self.net(self.features(obs, acts)).reshape(-1)
 
 
-class GAILRewardWrapper(VecEnvWrapper):
-    """Replaces the reward of each step with ``-log(1 - D(s, a))`` for the (s, a) just taken, and
-    keeps the generator's pairs of the current rollout for the discriminator."""
-
-    def __init__(self, venv, discriminator: Discriminator):
-        super().__init__(venv)
-        self.discriminator = discriminator
-        self._obs = None
-        self._actions = None
-        self.pairs: list[tuple[np.ndarray, np.ndarray]] = []
-
-    def reset(self):
-        self._obs = self.venv.reset()
-        return self._obs
-
-    def step_async(self, actions):
-        self._actions = np.asarray(actions)
-        self.venv.step_async(actions)
-
-    def step_wait(self):
-        new_obs, env_rewards, dones, infos = self.venv.step_wait()
-        obs, acts = self._obs, self._actions
-        with torch.no_grad():
-            rewards = gail_reward(self.discriminator(torch.as_tensor(obs), torch.as_tensor(acts))).numpy().astype(np.float32)
-        for info, r in zip(infos, env_rewards):
-            info["env_reward"] = float(r)  # the true reward, for diagnostics only
-        self.pairs.append((np.array(obs, copy=True), np.array(acts, copy=True)))
-        # after an episode ends the VecEnv has reset that copy: new_obs is the next episode's s_0
-        self._obs = new_obs
-        return new_obs, rewards, dones, infos
-
-    def take_pairs(self) -> tuple[np.ndarray, np.ndarray]:
-        obs = np.concatenate([o for o, _ in self.pairs])
-        acts = np.concatenate([a for _, a in self.pairs])
-        self.pairs = []
-        return obs, acts
-
-
-class DiscriminatorCallback(BaseCallback):
-    """After each PPO rollout: ``disc_updates_per_round`` discriminator steps on that rollout."""
-
-    def __init__(self, gail: "GAILState"):
-        super().__init__(verbose=0)
-        self.gail = gail
-
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_rollout_end(self) -> None:
-        metrics = self.gail.train_discriminator()
-        for key, value in metrics.items():
-            self.logger.record(f"train/{key}", value)
-
-
 class GAILState:
     """The discriminator, its optimiser, the expert pairs and the sampling generator."""
 
@@ -157,7 +103,12 @@ class GAILState:
         self.disc = Discriminator(observation_space, action_space, cfg.disc_hidden, norm.mean, norm.std + 1e-8)
         self.opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_learning_rate)
         self.gen = torch.Generator().manual_seed(seed + 1)
-        self.wrapper: GAILRewardWrapper | None = None
+        self.wrapper = None  # the reward wrapper (sb3_glue.RewardWrapper): the rollout's pairs
+
+    def reward(self, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        """The generator's reward ``-log(1 - D(s, a))`` of each pair, (n,) float32."""
+        with torch.no_grad():
+            return gail_reward(self.disc(torch.as_tensor(obs), torch.as_tensor(acts))).numpy().astype(np.float32)
 
     def train_discriminator(self) -> dict[str, float]:
         obs, acts = self.wrapper.take_pairs()
@@ -192,9 +143,11 @@ class GAIL(OnlineLearner):
         """PPO on the reward-wrapped vector env, and the discriminator (``GAILState``)."""
         from stable_baselines3 import PPO
 
+        from moma.algorithms.sb3_glue import RewardWrapper, make_sb3_vec_env
+
         cfg = self.config
         gail = GAILState(cfg, self.demos, self.observation_space, self.action_space, self.seed)
-        venv = GAILRewardWrapper(make_sb3_vec_env(self.env_id, cfg.n_envs), gail.disc)
+        venv = RewardWrapper(make_sb3_vec_env(self.env_id, cfg.n_envs), gail.reward)
         gail.wrapper = venv
         hidden = cfg.discrete_hidden if isinstance(self.action_space, gym.spaces.Discrete) else cfg.hidden
         model = PPO(
@@ -204,5 +157,6 @@ class GAIL(OnlineLearner):
         )
         return model, gail
 
-    def sb3_callbacks(self):
-        return [DiscriminatorCallback(self.extra)]
+    def after_rollout(self) -> None:
+        """``disc_updates_per_round`` discriminator steps on the rollout just collected."""
+        self.record(self.extra.train_discriminator())

@@ -1,42 +1,34 @@
 """The online family (GAIL, SQIL, AdRIL): a Stable-Baselines3 algorithm plus a change to its data.
 
-SQIL and AdRIL pass ``moma.algorithms.replay.ImitationReplayBuffer`` as SAC's (or DQN's)
-``replay_buffer_class``; GAIL wraps PPO's vector env with a reward wrapper. SB3's ``train()`` is
-never copied or overridden (STYLE.md, 4); the SB3 glue (building the learners, their policies and
-state, the callbacks) is ``moma.algorithms.sb3_glue``.
+SQIL and AdRIL give SAC (or DQN) moma's ``moma.algorithms.replay.ImitationReplayBuffer``, which
+rewards its rows with a labeler (SQIL's in ``sqil.py``, AdRIL's in ``adril.py``); GAIL wraps
+PPO's vector env with a reward wrapper. SB3's ``train()`` is never copied or overridden
+(STYLE.md, 4); the SB3 glue (building the learners, their policies, state and metrics, the
+callbacks) is ``moma.algorithms.sb3_glue``. This module imports neither, nor SB3, until a learner
+is built, so that the Configs load without SB3.
 
 - ``OffPolicyConfig``: the settings SQIL and AdRIL share (SAC's Tables 9 and 10, soft Q-learning).
 - ``OnlineLearner``: the family's ``moma.training.Learner``; ``learn(n)`` takes n environment
-  steps in one SB3 ``learn`` call, with a point at the start of every rollout.
-- ``RestartCallback`` (with ``restart_every``): what the authors' loop of repeated ``learn()`` calls
-  does at each call (envs reset, SB3's random warm-up, the learning-rate schedule restarted), in
-  one ``learn()``; AdRIL's default, once per round.
+  steps in one SB3 ``learn`` call, with a point at the start of every rollout and at the end.
+- ``OffPolicyLearner``: SQIL's and AdRIL's, whose subclasses give their ``labeler()``.
+- ``restart_every``: what the authors' loop of repeated ``learn()`` calls does at each call (envs
+  reset, SB3's random warm-up, the learning-rate schedule restarted), in one ``learn()``
+  (``moma.algorithms.sb3_glue.RestartCallback``); AdRIL's default, once per round.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
-from stable_baselines3.common.callbacks import BaseCallback
-
-from moma.algorithms.replay import KERNELS, LABELS, SAMPLINGS, ExpertRows, ImitationReplayBuffer, expert_rows  # noqa: F401
-from moma.algorithms.sb3_glue import (  # noqa: F401  (the online family's pieces, importable from here)
-    LinearSchedule,
-    PointCallback,
-    RestartCallback,
-    boltzmann_dqn_policy,
-    load_model_state,
-    make_offpolicy_learner,
-    make_sb3_vec_env,
-    model_state,
-    reset_training_envs,
-    to_moma_policy,
-)
 from moma.config import field
 from moma.errors import ConfigError
+from moma.game.online import SAMPLINGS
 from moma.seeding import boundary_seed
-from moma.training.learner import Learner
+from moma.training.learner import Callback, Learner
+
+if TYPE_CHECKING:  # pragma: no cover
+    from moma.algorithms.replay import Labeler
 
 # -- the learners' settings ---------------------------------------------------------------------
 
@@ -105,17 +97,29 @@ def check_offpolicy_config(cfg: OffPolicyConfig) -> None:
 class OnlineLearner(Learner):
     """A learner that imitates by acting: a Stable-Baselines3 algorithm and moma's change to its data.
 
-    ``learn(n)`` takes n environment steps (SB3's ``learn(n, reset_num_timesteps=False)``). Its
-    points are the starts of SB3's rollouts. Subclasses implement ``build()`` -> (model, extra):
-    the SB3 algorithm, and the learner's own state (GAIL's discriminator) or None, and
-    ``sb3_callbacks()``.
+    ``learn(n)`` takes n environment steps (SB3's ``learn(n, reset_num_timesteps=False)``, which
+    runs whole rollouts: it may end past n, by less than one rollout). ``learn(a)`` then
+    ``learn(b)`` makes the updates of ``learn(a + b)`` when a is a whole number of rollouts.
+    ``callbacks`` may mix moma ``Callback``s with SB3 ``BaseCallback``s, which SB3 runs after
+    moma's own (they share the model's logger, so what they record reaches the points).
 
-    Checkpoints (``moma.training.train``) fall on evaluations, at the start of a rollout; the
-    training envs are then reset with a seed from the run's seed and the checkpoint's index, in an
-    uninterrupted run as in a resumed one (the episode that was running is cut there, its last
-    transition keeping done=False, so SAC bootstraps through it as for a time limit). A physics
-    engine's mid-episode state cannot be saved in general; this way a resumed run makes the same
-    later updates as an uninterrupted one, for any environment.
+    Its points are the starts of SB3's rollouts, and the end of ``learn``. Each carries the
+    metrics recorded since the last point, the latest value of each: SB3's records (``rollout/``
+    and ``time/`` keys, and its training losses as bare keys, which mean ``train/``), and the
+    learner's own (the buffer's statistics and SAC's diagnostics at the end of each AdRIL round,
+    GAIL's discriminator). The buffer's statistics come again at each boundary and at the end.
+
+    Boundaries: at the first point at or past each multiple of the config's ``eval_freq`` (step 0
+    included) the training envs are reset with a seed from the run's seed and the boundary's index
+    (the episode that was running is cut there, its last transition keeping done=False, so SAC
+    bootstraps through it as for a time limit). ``moma.training.train`` evaluates and checkpoints
+    on those same points, so a resumed run resets its envs as the uninterrupted one did there (a
+    physics engine's mid-episode state cannot be saved in general) and makes the same later
+    updates, and ``moma.train(learner, n)`` makes the updates of a plain ``learn(n)``.
+
+    Subclasses implement ``build()`` -> (model, extra): the SB3 algorithm, and the learner's own
+    state (GAIL's discriminator) or None; and may override ``sb3_callbacks()``,
+    ``after_rollout()`` and ``statistics()``.
     """
 
     unit = "env steps"
@@ -123,49 +127,98 @@ class OnlineLearner(Learner):
 
     def __init__(self, env: Any, *, demos: Any = None, expert: Any = None, config: Any = None, seed: int = 0):
         super().__init__(env, demos=demos, expert=expert, config=config, seed=seed)
+        from moma.algorithms.sb3_glue import collecting_logger
         from moma.envs import env_spaces
 
         self.observation_space, self.action_space = env_spaces(self.env_id)
         self.demos.check_spaces(self.observation_space, self.action_space)
         self.model, self.extra = self.build()
+        # SB3's records go to the next point (``record``), never to a file of SB3's
+        self._metrics: dict[str, float] = {}
+        self.model.set_logger(collecting_logger(self.record))
         # SB3's learning_starts as built: restarts wait this long again (the model's own counter is
         # moved ahead at each restart, and restored with a checkpoint)
         self._warmup = int(getattr(self.model, "learning_starts", 0))
-        self._boundaries = 0  # checkpoints taken
+        self._boundaries = 0  # env resets at boundaries so far: the index of the last one's seed
+        self._next_boundary = 0  # the env step at or past which the next boundary falls
+        self._reset_at = -1  # the step of the last boundary reset
+        self._off_boundary = False  # the checkpoint being taken is not on a boundary
+        self._sb3_callbacks: list = []  # the SB3 callbacks of the current learn() call
         self._restored_ep_info: list | None = None
 
     def build(self) -> tuple[Any, Any]:
         raise NotImplementedError
 
-    def sb3_callbacks(self) -> list[BaseCallback]:
-        """The learner's own SB3 callbacks, run after moma's (GAIL's discriminator steps)."""
+    def sb3_callbacks(self) -> list:
+        """The learner's own SB3 callbacks, run after moma's point callback (AdRIL's restarts)."""
         cfg = self.config
         if isinstance(cfg, OffPolicyConfig) and cfg.restart_every is not None:
+            from moma.algorithms.sb3_glue import RestartCallback
+
             return [RestartCallback(cfg.restart_every, self._warmup, self.seed)]
         return []
+
+    def after_rollout(self) -> None:
+        """Called at the end of each SB3 rollout, before SB3's updates (GAIL trains its discriminator)."""
+
+    def statistics(self) -> dict[str, float]:
+        """Metrics of the learner's data, given at boundaries and at the end (the replay buffer's)."""
+        return {}
 
     @property
     def step(self) -> int:
         return int(self.model.num_timesteps)
 
+    def learn(self, n: int, callbacks: Sequence[Any] | Any = (), progress: bool = False):
+        """Train for ``n`` more environment steps; ``callbacks``: moma ``Callback``s and SB3
+        ``BaseCallback``s, in any mix. Returns self."""
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        if isinstance(callbacks, (Callback, BaseCallback)):
+            callbacks = [callbacks]
+        ours = [c for c in callbacks if not isinstance(c, BaseCallback)]
+        self._sb3_callbacks = [c for c in callbacks if isinstance(c, BaseCallback)]
+        try:
+            return super().learn(n, ours, progress)
+        finally:
+            self._sb3_callbacks = []
+
     def _learn(self, n: int, callbacks, progress: bool) -> None:
         from stable_baselines3.common.callbacks import CallbackList as SB3CallbackList
 
+        from moma.algorithms.sb3_glue import PointCallback
         from moma.console import progress_bar
 
-        if self.logger is not None:
-            self.model.set_logger(self.logger.sb3_logger())
-        end = self.step + n
-        schedule = getattr(self.model, "learning_rate", None)
-        if isinstance(schedule, LinearSchedule) and schedule.period is not None:
-            # SB3's progress is over this learn() call (its total is num_timesteps + n): the
-            # restarting schedule maps it back to environment steps with that total
-            schedule.total = end
-        with progress_bar(f"{self.name} {self.env_id}", end, enabled=progress) as advance:
+        with progress_bar(f"{self.name} {self.env_id}", self.step + n, enabled=progress) as advance:
             advance(self.step)
             point = PointCallback(self, callbacks, advance)
-            self.model.learn(total_timesteps=n, callback=SB3CallbackList([point, *self.sb3_callbacks()]), log_interval=1,
-                             reset_num_timesteps=False)
+            sb3 = SB3CallbackList([point, *self.sb3_callbacks(), *self._sb3_callbacks])
+            self.model.learn(total_timesteps=n, callback=sb3, log_interval=1, reset_num_timesteps=False)
+        callbacks.on_point(self, self.step, self.at_point(end=True))
+
+    def record(self, metrics: Mapping[str, float]) -> None:
+        """Metrics for the next point (bare keys mean ``train/``); a later value of a key replaces
+        an earlier one."""
+        self._metrics.update(metrics)
+
+    def at_point(self, end: bool = False) -> dict[str, float]:
+        """What a point does (the start of a rollout; ``end``: the end of ``learn``): the boundary's
+        env reset when one falls here, then the metrics since the last point (see the class)."""
+        boundary = not end and self.step >= self._next_boundary
+        if boundary:
+            self._next_boundary += self.config.eval_freq
+            self._boundaries += 1
+            self._reset_envs()
+        if boundary or end:
+            self.record(self.statistics())
+        metrics, self._metrics = self._metrics, {}
+        return metrics
+
+    def _reset_envs(self) -> None:
+        from moma.algorithms.sb3_glue import reset_training_envs
+
+        reset_training_envs(self.model, boundary_seed(self.seed, self._boundaries))
+        self._reset_at = self.step
 
     def schedule(self):
         from moma.training.driver import Schedule
@@ -180,47 +233,65 @@ class OnlineLearner(Learner):
     def evaluation_policy(self):
         return self.model
 
-    def on_evaluated(self, point: dict) -> None:
-        buffer = getattr(self.model, "replay_buffer", None)
-        if isinstance(buffer, ImitationReplayBuffer) and self.logger is not None:
-            self.logger.log(self.step, buffer.stats())
-
     def prepare_checkpoint(self) -> None:
-        self._boundaries += 1
+        # Checkpoints on the config's schedule fall on boundaries, whose reset is done. One
+        # elsewhere (another checkpoint_every) is a boundary of its own, as resume needs.
+        self._off_boundary = self._reset_at != self.step
+        if self._off_boundary:
+            self._boundaries += 1
 
     def after_checkpoint(self) -> None:
-        reset_training_envs(self.model, boundary_seed(self.seed, self._boundaries))
+        if self._off_boundary:
+            self._reset_envs()
 
     def after_resume(self) -> None:
-        reset_training_envs(self.model, boundary_seed(self.seed, self._boundaries))
+        self._reset_envs()
 
     @property
     def policy(self):
+        from moma.algorithms.sb3_glue import to_moma_policy
+
         return to_moma_policy(self.model, meta={"algorithm": self.name, "env_id": self.env_id, "seed": self.seed})
 
     def final_metrics(self) -> dict[str, float]:
         return {"env_steps": float(self.step)}
 
     def state_dict(self) -> dict[str, Any]:
+        from moma.algorithms.sb3_glue import model_state
+
         return {"model": model_state(self.model), "extra": None if self.extra is None else self.extra.state_dict(),
-                "boundaries": self._boundaries}
+                "boundaries": self._boundaries, "next_boundary": self._next_boundary}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        from moma.algorithms.sb3_glue import load_model_state
+
         load_model_state(self.model, state["model"])
         self._restored_ep_info = list(state["model"]["ep_info"])
         if self.extra is not None and state.get("extra") is not None:
             self.extra.load_state_dict(state["extra"])
         self._boundaries = int(state["boundaries"])
+        # checkpoints from before boundaries lived in learn() fell on the config's boundaries only
+        self._next_boundary = int(state.get("next_boundary", self._boundaries * self.config.eval_freq))
 
 
 class OffPolicyLearner(OnlineLearner):
-    """SQIL and AdRIL: SAC (or soft Q-learning DQN) whose replay buffer is an
-    ``ImitationReplayBuffer`` holding the expert's rows; ``buffer_kwargs(cfg, rows)`` says how it
-    labels and samples them."""
+    """SQIL and AdRIL: SAC (or soft Q-learning DQN) whose replay buffer, an
+    ``ImitationReplayBuffer``, holds the expert's rows beside the learner's and rewards them all
+    with the learner's ``labeler()``, relabelling every ``round_length()`` environment steps
+    (None: never). A new imitation reward is a subclass with another ``labeler()``."""
 
-    buffer_kwargs: Callable[[Any, ExpertRows], dict]
+    def labeler(self) -> "Labeler":
+        raise NotImplementedError
+
+    def round_length(self) -> int | None:
+        return None
 
     def build(self):
+        from moma.algorithms.replay import expert_rows
+        from moma.algorithms.sb3_glue import make_offpolicy_learner
+
         rows = expert_rows(self.demos, self.action_space)
-        kwargs = type(self).buffer_kwargs(self.config, rows)
-        return make_offpolicy_learner(self.env_id, self.config, self.seed, kwargs), None
+        return make_offpolicy_learner(self.env_id, self.config, self.seed, rows, self.labeler(), round_length=self.round_length()), None
+
+    def statistics(self) -> dict[str, float]:
+        return self.model.replay_buffer.stats()

@@ -1,5 +1,6 @@
 """Stable-Baselines3 glue of the online learners: the learners they build, their policies as
-``MomaPolicy``, their state for exact checkpoints, and the callbacks of ``OnlineLearner.learn``.
+``MomaPolicy``, their state for exact checkpoints, their metrics, and the callbacks of
+``OnlineLearner.learn``.
 
 SB3's ``train()`` is never copied or overridden (STYLE.md, 4): moma builds SAC, DQN (soft
 Q-learning, with a Boltzmann policy) or PPO with its own replay buffer or env wrapper, and
@@ -10,14 +11,17 @@ the counters, the replay buffer, the random states) for resume.
 from __future__ import annotations
 
 import random
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from moma.algorithms.replay import ImitationReplayBuffer
+from moma.algorithms.replay import ExpertRows, ImitationReplayBuffer, Labeler
+from moma.errors import ConfigError
+from moma.logging import PREFIXES
 from moma.seeding import restart_seed
 
 # Counters of SB3 algorithms that decide later updates (learning-rate progress, DQN's target
@@ -26,23 +30,35 @@ _COUNTERS = ("num_timesteps", "_episode_num", "_n_updates", "_n_calls", "explora
 
 
 class LinearSchedule:
-    """SB3 learning-rate schedule: ``initial * progress_remaining`` (1 at the start, 0 at the end).
+    """SB3 learning-rate schedule, linear in the model's environment steps t:
+    ``initial * (1 - t / horizon)``, 0 from ``horizon`` on; with ``period``, restarting every
+    ``period`` steps as when SB3's ``learn(period)`` is called again and again:
+    ``initial * (1 - (t mod period) / period)``.
 
-    With ``period`` (and the run's ``total_timesteps``) it restarts every ``period`` env steps,
-    as when SB3's ``learn(period)`` is called again and again: ``initial * (1 - t / period)``
-    with t the steps since the last multiple of ``period``.
+    t is the bound model's ``num_timesteps`` (``bind``), not SB3's ``progress_remaining``, which
+    runs over one ``learn()`` call: so ``learn(a)`` then ``learn(b)`` follows the rate of
+    ``learn(a + b)``. Unbound (while SB3 builds its optimisers) t is 0.
     """
 
-    def __init__(self, initial: float, period: int | None = None, total_timesteps: int | None = None):
-        if period is not None and (total_timesteps is None or period < 1):
-            raise ValueError("a restarting LinearSchedule needs period >= 1 and total_timesteps")
-        self.initial, self.period, self.total = float(initial), period, total_timesteps
+    def __init__(self, initial: float, horizon: int, period: int | None = None):
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"a LinearSchedule needs a horizon of at least 1 step, got {horizon!r}")
+        if period is not None and period < 1:
+            raise ValueError(f"a restarting LinearSchedule needs period >= 1, got {period!r}")
+        self.initial, self.horizon, self.period = float(initial), horizon, period
+        self._clock: Callable[[], int] | None = None
+
+    def bind(self, clock: Callable[[], int]) -> "LinearSchedule":
+        """Read t from ``clock()`` (the model's ``num_timesteps``) from now on."""
+        self._clock = clock
+        return self
 
     def __call__(self, progress_remaining: float) -> float:
+        t = 0 if self._clock is None else int(self._clock())
         if self.period is None:
-            return self.initial * progress_remaining
-        steps = round((1.0 - progress_remaining) * self.total)  # SB3's progress is steps / total
-        return self.initial * (1.0 - (steps % self.period) / self.period)
+            # SB3's own arithmetic for progress_remaining, over the run's horizon
+            return self.initial * max(1.0 - float(t) / float(self.horizon), 0.0)
+        return self.initial * (1.0 - (t % self.period) / self.period)
 
 
 # -- soft Q-learning for discrete actions ---------------------------------------------------------
@@ -69,34 +85,47 @@ def boltzmann_dqn_policy(temperature: float = 1.0):
     return BoltzmannDQNPolicy
 
 
-def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, buffer_kwargs: dict, n_envs: int = 1):
-    """SAC (Box actions) or soft Q-learning DQN (Discrete) on a DummyVecEnv, with
-    ``ImitationReplayBuffer(**buffer_kwargs)`` as the replay buffer and no logger output yet."""
+def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, expert: ExpertRows, labeler: Labeler, *, round_length: int | None = None,
+                           buffer_class: type = ImitationReplayBuffer, n_envs: int = 1, **buffer_kwargs: Any):
+    """SAC (Box actions) or soft Q-learning DQN (Discrete) on a DummyVecEnv, as ``cfg`` (an
+    ``OffPolicyConfig``) sets them, whose replay buffer is ``buffer_class(expert=expert,
+    labeler=labeler, ...)``: ``ImitationReplayBuffer`` or a subclass of it (``buffer_kwargs``: the
+    subclass's own arguments), sampling as ``cfg`` says, relabelled every ``round_length`` steps.
+    A new imitation reward is a new ``labeler``. The linear learning rate runs over
+    ``cfg.total_timesteps`` (or restarts every ``cfg.restart_every``) of the model's steps."""
     from stable_baselines3 import DQN, SAC
 
+    if not (isinstance(buffer_class, type) and issubclass(buffer_class, ImitationReplayBuffer)):
+        raise ConfigError(f"buffer_class must be ImitationReplayBuffer or a subclass of it (its state is checkpointed), got {buffer_class!r}")
     env = make_sb3_vec_env(env_id, n_envs)
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
-    kwargs = dict(replay_buffer_class=ImitationReplayBuffer, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device="cpu", verbose=0)
+    buffer_kwargs = dict(buffer_kwargs, expert=expert, labeler=labeler, sampling=cfg.sampling, expert_fraction=cfg.expert_fraction,
+                         round_length=round_length)
+    kwargs = dict(replay_buffer_class=buffer_class, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device="cpu", verbose=0)
 
     def schedule(initial: float):
-        return LinearSchedule(initial, cfg.restart_every, cfg.total_timesteps) if cfg.lr_schedule == "linear" else initial
+        return LinearSchedule(initial, cfg.total_timesteps, cfg.restart_every) if cfg.lr_schedule == "linear" else initial
 
     if discrete:
         lr = schedule(cfg.dqn_learning_rate)
-        return DQN(
+        model = DQN(
             boltzmann_dqn_policy(cfg.temperature), env, learning_rate=lr, buffer_size=cfg.buffer_size,
             learning_starts=cfg.dqn_learning_starts, batch_size=cfg.dqn_batch_size, gamma=cfg.dqn_gamma,
             train_freq=cfg.dqn_train_freq, target_update_interval=cfg.dqn_target_update_interval,
             exploration_initial_eps=0.0, exploration_final_eps=0.0,
             policy_kwargs=dict(net_arch=list(cfg.discrete_hidden)), **kwargs,
         )
-    lr = schedule(cfg.learning_rate)
-    return SAC(
-        "MlpPolicy", env, learning_rate=lr, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
-        batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq,
-        gradient_steps=cfg.gradient_steps, ent_coef=cfg.ent_coef,
-        policy_kwargs=dict(net_arch=list(cfg.hidden)), **kwargs,
-    )
+    else:
+        lr = schedule(cfg.learning_rate)
+        model = SAC(
+            "MlpPolicy", env, learning_rate=lr, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+            batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq,
+            gradient_steps=cfg.gradient_steps, ent_coef=cfg.ent_coef,
+            policy_kwargs=dict(net_arch=list(cfg.hidden)), **kwargs,
+        )
+    if isinstance(lr, LinearSchedule):
+        lr.bind(lambda: model.num_timesteps)
+    return model
 
 
 def make_sb3_vec_env(env_id: str, n_envs: int = 1):
@@ -203,12 +232,44 @@ def load_model_state(model, state: dict[str, Any]) -> None:
     set_rng_state(model, state["rng"])
 
 
+# -- metrics -------------------------------------------------------------------------------------
+
+
+def metric_key(key: str) -> str:
+    """An SB3 record's key as a point's metric key: ``train/x`` becomes bare ``x`` (bare keys mean
+    train/), ``rollout/`` and ``time/`` keys stay as they are, any other ``a/b`` becomes ``a_b``."""
+    head, sep, rest = key.partition("/")
+    if not sep:
+        return key
+    if head == "train" and "/" not in rest:
+        return rest
+    return key if head in PREFIXES else key.replace("/", "_")
+
+
+def collecting_logger(sink: Callable[[dict[str, float]], None]):
+    """An SB3 ``Logger`` that hands each dump to ``sink`` as metrics: the numbers only (strings and
+    videos are left out), keys as ``metric_key`` gives them. Nothing is written anywhere."""
+    from stable_baselines3.common.logger import KVWriter, Logger
+
+    class _Collect(KVWriter):
+        def write(self, key_values, key_excluded, step=0):
+            sink({metric_key(k): float(v) for k, v in key_values.items()
+                  if isinstance(v, (int, float, np.number)) and not isinstance(v, (bool, np.bool_))})
+
+        def close(self):
+            pass
+
+    return Logger(folder=None, output_formats=[_Collect()])
+
+
 # -- the training loop ---------------------------------------------------------------------------
 
 
 class PointCallback(BaseCallback):
     """The SB3 side of ``OnlineLearner.learn``: a point at the start of every rollout (after SB3's
-    updates), progress at every step, and one metrics row per AdRIL round."""
+    updates) with the learner's ``at_point`` (its boundary, its metrics since the last point),
+    progress at every step, the buffer's statistics and SAC's diagnostics at the end of each
+    round (recorded for the next point), and the learner's ``after_rollout`` (GAIL's discriminator)."""
 
     def __init__(self, learner: Any, callbacks, advance):
         super().__init__(verbose=0)
@@ -223,17 +284,20 @@ class PointCallback(BaseCallback):
         self._logged_round = getattr(getattr(self.model, "replay_buffer", None), "current_round", 0)
 
     def _on_rollout_start(self) -> None:
-        if self.callbacks.on_point(self.learner, self.model.num_timesteps, {}):
+        metrics = self.learner.at_point()
+        if self.callbacks.on_point(self.learner, self.model.num_timesteps, metrics):
             self.stop = True
 
     def _on_step(self) -> bool:
         self.advance(self.training_env.num_envs)
         buffer = getattr(self.model, "replay_buffer", None)
         if isinstance(buffer, ImitationReplayBuffer) and buffer.current_round != self._logged_round:
-            self._logged_round = buffer.current_round  # one metrics row per round (AdRIL's relabels)
-            if self.learner.logger is not None:
-                self.learner.logger.log(self.model.num_timesteps, {**buffer.stats(), **sac_diagnostics(self.model, buffer)})
+            self._logged_round = buffer.current_round  # the round just ended (AdRIL's relabels)
+            self.learner.record({**buffer.stats(), **sac_diagnostics(self.model, buffer)})
         return not self.stop
+
+    def _on_rollout_end(self) -> None:
+        self.learner.after_rollout()
 
 
 class RestartCallback(BaseCallback):
@@ -261,6 +325,46 @@ class RestartCallback(BaseCallback):
             self.restarts = k
             reset_training_envs(self.model, restart_seed(self.seed, k))
             self.model.learning_starts = self.model.num_timesteps + self.warmup
+
+
+class RewardWrapper(VecEnvWrapper):
+    """Replaces the reward of each step with ``reward(obs, actions)`` of the (s, a) just taken
+    ((n_envs,) float32), and keeps the pairs of the current rollout (``take_pairs``) for whatever
+    learns the reward (GAIL's discriminator). The env's own reward goes to each step's info as
+    ``env_reward``, for diagnostics only."""
+
+    def __init__(self, venv, reward: Callable[[np.ndarray, np.ndarray], np.ndarray]):
+        super().__init__(venv)
+        self.reward = reward
+        self._obs = None
+        self._actions = None
+        self.pairs: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def reset(self):
+        self._obs = self.venv.reset()
+        return self._obs
+
+    def step_async(self, actions):
+        self._actions = np.asarray(actions)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        new_obs, env_rewards, dones, infos = self.venv.step_wait()
+        obs, acts = self._obs, self._actions
+        rewards = self.reward(obs, acts)
+        for info, r in zip(infos, env_rewards):
+            info["env_reward"] = float(r)
+        self.pairs.append((np.array(obs, copy=True), np.array(acts, copy=True)))
+        # after an episode ends the VecEnv has reset that copy: new_obs is the next episode's s_0
+        self._obs = new_obs
+        return new_obs, rewards, dones, infos
+
+    def take_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rollout's (obs, actions), stacked over steps and env copies; forgets them."""
+        obs = np.concatenate([o for o, _ in self.pairs])
+        acts = np.concatenate([a for _, a in self.pairs])
+        self.pairs = []
+        return obs, acts
 
 
 def reset_training_envs(model, seed: int) -> None:

@@ -1,8 +1,8 @@
 """SQIL: Soft Q Imitation Learning (Reddy et al. 2019; Table 9).
 
 SAC (soft Q-learning DQN for discrete actions) whose replay buffer holds the expert transitions,
-labelled 1, beside the learner's, labelled 0, with balanced sampling: half of every batch from the
-expert rows. Only the buffer changes (``ImitationReplayBuffer(labels="sqil")``); SB3 trains.
+labelled 1, beside the learner's, labelled 0 (``SQILLabels``), with balanced sampling: half of
+every batch from the expert rows. Only the buffer's rewards change; SB3 trains.
 
     moma train sqil --env HalfCheetahBulletEnv-v0 \\
         --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
@@ -11,9 +11,16 @@ expert rows. Only the buffer changes (``ImitationReplayBuffer(labels="sqil")``);
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING, Any
 
-from moma.config import field
+import numpy as np
+
 from moma.algorithms.online import OffPolicyConfig, OffPolicyLearner
+from moma.config import field
+from moma.game.online import EXPERT_ROUND, sqil_rewards
+
+if TYPE_CHECKING:  # pragma: no cover
+    from moma.algorithms.replay import ImitationReplayBuffer
 
 NAME = "sqil"
 
@@ -25,8 +32,25 @@ class Config(OffPolicyConfig):
     sampling: str = field("balanced", "Reddy et al.: half expert, half learner rows in every batch")
 
 
-def buffer_kwargs(cfg: Config, expert) -> dict:
-    return dict(expert=expert, labels="sqil", sampling=cfg.sampling, expert_fraction=cfg.expert_fraction)
+class SQILLabels:
+    """SQIL's rewards (``moma.game.online.sqil_rewards``): expert rows 1, learner rows 0, for the
+    whole run (a ``moma.algorithms.replay.Labeler``)."""
+
+    def setup(self, buffer: "ImitationReplayBuffer") -> None:
+        pass
+
+    def relabel(self, buffer: "ImitationReplayBuffer") -> tuple[np.ndarray, np.ndarray]:
+        expert_rounds = np.full(len(buffer.expert), EXPERT_ROUND, dtype=np.int32)
+        return sqil_rewards(expert_rounds), sqil_rewards(buffer.rounds[: buffer.size()])
+
+    def label(self, buffer: "ImitationReplayBuffer", obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+        return np.zeros(buffer.n_envs, dtype=np.float32)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        pass
 
 
 class SQIL(OffPolicyLearner):
@@ -35,4 +59,5 @@ class SQIL(OffPolicyLearner):
     name = NAME
     Config = Config
 
-    buffer_kwargs = staticmethod(buffer_kwargs)
+    def labeler(self) -> SQILLabels:
+        return SQILLabels()

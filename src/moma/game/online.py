@@ -24,6 +24,10 @@ EXPERT_ROUND = -1
 
 WEIGHTINGS = ("count", "rounds", "authors")
 
+#: How an imitation replay buffer mixes a batch (``moma.algorithms.replay.ImitationReplayBuffer``):
+#: uniformly over expert and learner rows ("standard"), or a fixed share of expert rows ("balanced").
+SAMPLINGS = ("standard", "balanced")
+
 
 def adril_weights(n_expert: int, n_past: int, current_round: int, weighting: str = "count") -> tuple[float, float]:
     """(w_E, w_L): the reward of an expert row and the penalty of a row of an earlier round.
@@ -79,7 +83,7 @@ def adril_rewards(
     current_round: k; rows of round k (or later) are the current round's and get 0 (under
     ``weighting="authors"`` the round before too, see ``penalised``).
     n_expert, n_past: |D_E| and |D̄_k|; counted in ``rounds`` when not given (pass them when the
-    rows are split across arrays, as in ``moma.algorithms.online.ImitationReplayBuffer``).
+    rows are split across arrays, as in ``moma.algorithms.replay.ImitationReplayBuffer``).
     ``weighting="authors"`` needs both: the expert's trajectories and the learner's completed
     episodes of the rounds before k.
     scale: a positive factor on every reward (it does not change the optimal policy; the learners
