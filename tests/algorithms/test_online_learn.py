@@ -181,6 +181,17 @@ def test_checkpoints_off_the_boundaries_still_resume_exactly(pendulum_demos, tmp
     assert whole._boundaries == resumed._boundaries == 2 + 4  # 0 and 200 (at 208); 96, 192, 288 and 384 off them
 
 
+def test_learner_states_from_before_boundaries_in_learn_load(pendulum_demos):
+    """Their checkpoints fell on the config's boundaries only: the next is boundaries x eval_freq."""
+    learner = make("sqil", pendulum_demos).learn(224)  # boundaries at 0 and 200 (the rollout start 208)
+    state = learner.state_dict()
+    assert (state["boundaries"], state["next_boundary"]) == (2, 400)
+    del state["next_boundary"]
+    fresh = make("sqil", pendulum_demos)
+    fresh.load_state_dict(state)
+    assert (fresh._boundaries, fresh._next_boundary) == (2, 400)
+
+
 def test_sac_diagnostics_and_buffer_stats_draw_no_random_number(pendulum_demos):
     from moma.algorithms.sb3_glue import rng_state, sac_diagnostics
 

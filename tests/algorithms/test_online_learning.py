@@ -42,7 +42,7 @@ def curve(tmp_path):
 def test_soft_q_learners_imitate_cartpole(algo, extra, demos, tmp_path):
     import importlib
 
-    from moma.algorithms.online_demo import QUICK
+    from moma.demo_online import QUICK
 
     spec = RunSpec(algo, "CartPole-v1", data=str(demos), n_trajectories=5, overrides={**QUICK, **extra})
     run_algorithm(importlib.import_module(f"moma.algorithms.{algo}"), spec, tmp_path)

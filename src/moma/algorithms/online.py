@@ -174,8 +174,7 @@ class OnlineLearner(Learner):
         ``BaseCallback``s, in any mix. Returns self."""
         from stable_baselines3.common.callbacks import BaseCallback
 
-        if isinstance(callbacks, (Callback, BaseCallback)):
-            callbacks = [callbacks]
+        callbacks = [callbacks] if isinstance(callbacks, (Callback, BaseCallback)) else list(callbacks)
         ours = [c for c in callbacks if not isinstance(c, BaseCallback)]
         self._sb3_callbacks = [c for c in callbacks if isinstance(c, BaseCallback)]
         try:
