@@ -156,7 +156,7 @@ def test_plain_learn_sees_the_rows_that_train_writes(name, pendulum_demos, cartp
 
     class Watch(moma.Callback):
         def on_point(self, learner, step, metrics):
-            loggers.append(learner.logger)
+            loggers.append(getattr(learner, "logger", None))
 
     moma.train(cls(env, **inputs, config=cfg, seed=0), run_dir=tmp_path, verbose=False, callbacks=[Watch()])
     assert loggers and not any(loggers)

@@ -230,7 +230,6 @@ def test_train_of_one_learner_imports_that_learner_only():
     assert [m for m in _imported_by(setup) if m != "torch"] == ["moma.algorithms.bc", "moma.algorithms.offline"]
 
 
-@pytest.mark.xfail(strict=True, reason="until the online Configs import without SB3")
 def test_the_whole_parser_imports_no_sb3():
     assert not [m for m in _whole_parser_imports() if m.startswith("stable_baselines3")]
 

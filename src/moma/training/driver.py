@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from moma.errors import ConfigError
-from moma.training.learner import Callback, CallbackList, Learner
+from moma.training.learner import Callback, Learner
 from moma.training.run import RunFolder
 from moma.training.writers import MetricsWriter
 
@@ -190,7 +190,7 @@ def train(
         remaining = schedule.total - learner.step
         if remaining > 0:
             writer = [MetricsWriter(folder.logger)] if folder is not None else []  # before the driver's eval/ rows
-            learner.learn(remaining, CallbackList([*writer, driver, *callbacks]), progress=show)
+            learner.learn(remaining, [*writer, driver, *callbacks], progress=show)
         if driver.evaluated_at != learner.step or not driver.evals:
             driver.evaluate(learner, schedule.total if schedule.nominal else learner.step)
         policy = learner.policy

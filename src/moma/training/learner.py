@@ -193,10 +193,6 @@ class Learner(ABC, metaclass=_OwnRandomness):
         self.stopped = False  # True once the learner has decided to stop (AdVIL's collapse detector)
         seed_everything(self.seed)
 
-    #: Read by learners that still log outside their points; nothing sets it (metrics go out
-    #: through the points and the callbacks that subscribe to them).
-    logger = None
-
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         for name in _OWN_RANDOMNESS:
