@@ -160,7 +160,7 @@ def test_cli_trains_and_reports(tmp_path, capsys):
                  "--forest-crash", "nope", "--trajs-per-round", "1", "--eval-episodes", "1", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert "forest_crash" in err and len(err.strip().splitlines()) == 2  # the error and the --debug hint
-    assert len(list(tmp_path.glob("runs/*"))) == 1  # nothing started for the refused run
+    assert len([p for p in tmp_path.glob("runs/*") if not p.name.startswith(".")]) == 1  # nothing started for the refused run
 
 
 def test_forest_figure_runs_through_the_runner_report_and_figure4(tmp_path):
