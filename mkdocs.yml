@@ -91,6 +91,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Coming from imitation or SB3: coming-from.md
+  - Training: training.md
   - Concepts: concepts.md
   - Algorithms:
       - Behavioural cloning: algorithms/bc.md

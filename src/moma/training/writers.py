@@ -11,7 +11,7 @@ a ``Callback`` that subscribes to them, the same for a plain ``learn`` and for `
   last line dropped on reopening);
 - ``JSONLinesWriter(folder)``: the JSON lines and CSV tables alone;
   ``TensorBoardWriter(folder)``: the event files alone (``tensorboard --logdir folder``);
-- ``WandbWriter(project=...)``: Weights & Biases (``pip install "moma[wandb]"``), ``wandb.log``
+- ``WandbWriter(project=...)``: Weights & Biases (``pip install "moma-il[wandb]"``), ``wandb.log``
   at every point.
 
 A bare metric key is written under ``train/`` (``moma.logging.full_keys``). A writer given a
@@ -89,7 +89,7 @@ class WandbWriter(Callback):
 
     ``run``: a run from ``wandb.init``; without it the first ``learn`` calls
     ``wandb.init(**init_kwargs)`` (``project=``, ``config=``, ``mode="offline"``, ...) and ``finish()``
-    ends that run. Needs the optional extra: ``pip install "moma[wandb]"``.
+    ends that run. Needs the optional extra: ``pip install "moma-il[wandb]"``.
     """
 
     def __init__(self, run: Any = None, **init_kwargs: Any):
@@ -98,7 +98,7 @@ class WandbWriter(Callback):
         except ImportError:
             from moma.errors import ConfigError
 
-            raise ConfigError('WandbWriter needs Weights & Biases: pip install "moma[wandb]" (or pip install wandb)') from None
+            raise ConfigError('WandbWriter needs Weights & Biases: pip install "moma-il[wandb]" (or pip install wandb)') from None
         self.run, self.init_kwargs, self.owned = run, init_kwargs, run is None
 
     def on_start(self, learner: Any) -> None:
