@@ -10,21 +10,42 @@ of the repository moma runs from (``./results`` when moma is installed), as
 A store (``runs/<id>/record.json``), a folder of run folders (``<id>/record.json``), one run
 folder or one record file may be given. A record is read and checked first (``read_record``);
 one already in the tree under the same run id is replaced when it differs.
+
+A run folder that holds no record (a run still going, stopped, or made by a moma from before
+records) is left out, unless ``--partial`` is given: then ``snapshot_record`` builds a record of
+it from its config.json, spec.json, status.json and evaluations so far, marked ``"partial":
+true``. ``--commit HASH`` names the commit the run was made by (a run from a worktree frozen at
+that commit)::
+
+    moma results add --partial --commit 0123abcd... runs/long-sweep
+
+A partial record never replaces a finished run's record; a finished run's record replaces its
+partial one.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import datetime as _dt
+import json
 import os
+import re
 from pathlib import Path
 from typing import Any, Iterable
 
 from moma.errors import ConfigError
 from moma.logging import METRICS_JSONL
-from moma.training.record import RECORD, checkout_root, read_record, write_record
-from moma.training.run import CONFIG, EVALS
+from moma.errors import DataError
+from moma.training.record import (RECORD, RUN_ID, FORMAT, VERSION, checkout_root, check_record, machine, read_record,
+                                  run_id_for, versions, write_record)
+from moma.training.run import CHECKPOINT, CONFIG, EVALS
 
-__all__ = ["AddedRecords", "add_records", "default_results_dir", "read_record", "read_records"]
+__all__ = ["AddedRecords", "add_records", "default_results_dir", "read_record", "read_records", "snapshot_record"]
+
+SPEC = "spec.json"
+STATUS = "status.json"
+FINAL = "final.json"
+_COMMIT = re.compile(r"[0-9a-f]{7,64}")
 
 
 def default_results_dir() -> Path:
@@ -43,12 +64,21 @@ class AddedRecords:
     replaced: list[str] = dataclasses.field(default_factory=list)
     unchanged: list[str] = dataclasses.field(default_factory=list)
     without_record: list[Path] = dataclasses.field(default_factory=list)
+    #: run ids of partial records added or replaced (snapshots of runs without a record)
+    partial: list[str] = dataclasses.field(default_factory=list)
+    #: run ids whose partial record was not written, the tree holding the finished run's record
+    kept_finished: list[str] = dataclasses.field(default_factory=list)
 
     def describe(self) -> str:
         line = (f"{self.out_dir}: {len(self.added)} records added, {len(self.replaced)} replaced, "
                 f"{len(self.unchanged)} unchanged")
+        if self.partial:
+            line += f" ({len(self.partial)} of them partial: runs not finished)"
+        if self.kept_finished:
+            line += f"; {len(self.kept_finished)} partial records not written over a finished run's"
         if self.without_record:
-            line += f"; {len(self.without_record)} run folders without a record (not finished) left out"
+            line += (f"; {len(self.without_record)} run folders without a record (not finished) left out "
+                     "(--partial records them as they stand)")
         return line
 
 
@@ -83,20 +113,29 @@ def _looks_like_a_run(run_dir: Path) -> bool:
     return any((run_dir / name).exists() for name in (CONFIG, EVALS, METRICS_JSONL))
 
 
-def add_records(stores_or_run_dirs: Iterable[str | os.PathLike], out_dir: str | os.PathLike | None = None) -> AddedRecords:
+def add_records(stores_or_run_dirs: Iterable[str | os.PathLike], out_dir: str | os.PathLike | None = None, *,
+                partial: bool = False, commit: str | None = None) -> AddedRecords:
     """Copy the records of finished runs into the results tree ``out_dir`` (default:
     ``default_results_dir()``), one ``<run_id>.json`` per run, written atomically.
 
-    Every record is read and checked before any is written: a damaged one is a ``DataError``
-    naming it, and nothing is copied."""
+    partial: also record the run folders that hold no record, as they stand
+    (``snapshot_record``, with ``commit``); a partial record is not written over a finished
+    run's. Every record is read and checked before any is written: a damaged one is a
+    ``DataError`` naming it, and nothing is copied."""
+    if commit is not None and not partial:
+        raise ConfigError("--commit names the commit of runs recorded with --partial; give --partial too "
+                          "(a finished run's record holds its own commit)")
     out = Path(out_dir) if out_dir is not None else default_results_dir()
     result = AddedRecords(out)
     records: dict[str, tuple[Path, dict[str, Any]]] = {}
     for given in stores_or_run_dirs:
         found, without = find_records(given)
-        result.without_record.extend(without)
-        for path in found:
-            record = read_record(path)
+        if partial:
+            snapshots = [(run_dir, snapshot_record(run_dir, commit=commit)) for run_dir in without]
+        else:
+            result.without_record.extend(without)
+            snapshots = []
+        for path, record in [*((p, read_record(p)) for p in found), *snapshots]:
             seen = records.get(record["run_id"])
             if seen is not None and seen[1] != record:
                 raise ConfigError(f"{path} and {seen[0]}: two different records of run {record['run_id']}; add one of them")
@@ -113,11 +152,122 @@ def add_records(stores_or_run_dirs: Iterable[str | os.PathLike], out_dir: str | 
             if old == record:
                 result.unchanged.append(run_id)
                 continue
+            if old is not None and record.get("partial") and not old.get("partial"):
+                result.kept_finished.append(run_id)
+                continue
             result.replaced.append(run_id)
         else:
             result.added.append(run_id)
+        if record.get("partial"):
+            result.partial.append(run_id)
         write_record(target, record)
     return result
+
+
+def snapshot_record(run_dir: str | os.PathLike, commit: str | None = None) -> dict[str, Any]:
+    """A partial record (``"partial": true``, ``moma.training.record``) of a run folder that holds
+    no ``record.json``: a run still going, stopped, or made by a moma from before records.
+
+    It is built from what the folder holds: ``config.json`` (the config, and the runner's spec
+    and thread settings when there), ``spec.json``, ``status.json``, ``evals.jsonl`` (every
+    evaluation so far), the metrics' time at the last evaluation (``wall_s``), ``final.json``
+    when the run finished, and whether a checkpoint is there (``snapshot.checkpoint``: the run
+    can go on). ``final`` holds the last evaluation's return (``final_return``,
+    ``final_return_se``), the best so far and its step (``steps``); ``finished`` is the time the
+    last evaluation was written. ``moma.commit`` is ``commit``, the commit the run was made by
+    (None: not known); ``versions`` and ``machine`` are those of the process taking the
+    snapshot (take it where the run ran), with the run's own thread settings when its
+    config.json holds them. The same folder snapshot twice with no evaluation between gives the
+    same record. Refuses (``ConfigError``) a folder with a record (add that instead) or without
+    a config.json, and a commit that is not a hex hash."""
+    from moma.logging import METRICS_JSONL, read_jsonl
+
+    run_dir = Path(run_dir)
+    if (run_dir / RECORD).exists():
+        raise ConfigError(f"{run_dir}: holds a {RECORD}; add it as it is (moma results add {run_dir})")
+    if commit is not None and not _COMMIT.fullmatch(commit.strip().lower()):
+        raise ConfigError(f"--commit {commit!r}: not a git commit hash (7 to 64 hex digits)")
+    config_file = _read_json(run_dir / CONFIG)
+    if config_file is None:
+        raise ConfigError(f"{run_dir}: no {CONFIG}; not a run folder moma wrote, or one that never started")
+    config = config_file.get("config")
+    if not isinstance(config, dict):
+        raise DataError(f"{run_dir / CONFIG}: holds no 'config' object; not a config.json that moma wrote")
+    spec = _read_json(run_dir / SPEC) or config_file.get("spec")
+    status = _read_json(run_dir / STATUS) or {}
+    final_file = _read_json(run_dir / FINAL) or {}
+    about = spec if isinstance(spec, dict) else {}
+    algorithm = str(about.get("algorithm") or config_file.get("learner") or "?")
+    env = str(about.get("env") or config_file.get("env_id") or "?")
+    seed = int(about.get("seed", config_file.get("seed", 0)))
+    n_trajectories = about.get("n_trajectories")
+    evals = [p for p in read_jsonl(run_dir / EVALS) if isinstance(p, dict) and "step" in p]
+    last = evals[-1] if evals else None
+    steps = config.get("steps", config.get("rounds"))
+    budget = {"steps": int(steps), "unit": _unit(algorithm)} if isinstance(steps, int) else None
+    schedule = config_file.get("schedule") if isinstance(config_file.get("schedule"), dict) else None
+    run_id = run_dir.name if RUN_ID.fullmatch(run_dir.name) else run_id_for(
+        algorithm, env, seed, n_trajectories, {"config": config, "budget": budget})
+    wall_s = 0.0
+    if last is not None:
+        times = [m["time"] for m in read_jsonl(run_dir / METRICS_JSONL)
+                 if isinstance(m.get("step"), int) and m["step"] <= last["step"] and isinstance(m.get("time"), (int, float))]
+        wall_s = float(times[-1]) if times else 0.0
+    final: dict[str, Any] = {}
+    if isinstance(final_file.get("metrics"), dict):
+        final = {k: v for k, v in final_file["metrics"].items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    elif last is not None:
+        final = {"final_return": last.get("mean"), "final_return_se": last.get("se"),
+                 "best_return": max(p.get("mean", float("-inf")) for p in evals), "steps": float(last["step"])}
+    started = status.get("started") or status.get("created") or _mtime(run_dir / CONFIG)
+    finished = _mtime(run_dir / EVALS) if last is not None else started
+    threads = config_file.get("threads")
+    where = machine()
+    if isinstance(threads, dict):
+        where["threads"] = threads
+    record = {
+        "format": FORMAT, "version": VERSION, "run_id": run_id, "algorithm": algorithm, "env": env, "seed": seed,
+        "n_trajectories": None if n_trajectories is None else int(n_trajectories), "n_steps": None,
+        "data": None if about.get("data") is None else str(about["data"]), "budget": budget, "schedule": schedule,
+        "config": config, "spec": spec if isinstance(spec, dict) else None,
+        "moma": {"version": None, "commit": None if commit is None else commit.strip().lower(), "source_modified": None},
+        "versions": versions(), "machine": where, "started": str(started), "finished": str(finished),
+        "wall_s": round(wall_s, 3), "resumed": bool(status.get("resumed", False)) or int(status.get("starts", 1) or 1) > 1,
+        "evals": evals, "final": final, "partial": True,
+        "snapshot": {"checkpoint": (run_dir / CHECKPOINT).is_file(), "state": status.get("state"),
+                     "last_step": None if last is None else int(last["step"])},
+    }
+    from moma.training.record import _plain
+
+    record = _plain(record)
+    check_record(record, run_dir)
+    return record
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    """A run folder's small JSON file, or None when it is not there; one that does not parse is a
+    ``DataError`` naming it."""
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError) as err:
+        raise DataError(f"{path}: not JSON ({err})") from None
+    return data if isinstance(data, dict) else None
+
+
+def _mtime(path: Path) -> str:
+    return _dt.datetime.fromtimestamp(path.stat().st_mtime, _dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _unit(algorithm: str) -> str | None:
+    """The unit of the learner's budget (updates, env steps, rounds), or None for an unknown name."""
+    try:
+        from moma.algorithms import get_learner
+
+        return str(get_learner(algorithm).unit)
+    except Exception:  # a name moma no longer has: the record says it does not know
+        return None
 
 
 def read_records(results_dir: str | os.PathLike | None = None) -> list[dict[str, Any]]:
@@ -142,11 +292,16 @@ def register(sub) -> None:
                    help="a store (moma train/reproduce --out), a folder of run folders, a run folder or a record.json")
     a.add_argument("--out", type=Path, default=None,
                    help="the results tree (default: results/ of the repository moma runs from, else ./results)")
+    a.add_argument("--partial", action="store_true",
+                   help="also record run folders without a record.json (unfinished, or from before records) as they "
+                        "stand, marked partial")
+    a.add_argument("--commit", default=None, metavar="HASH",
+                   help="with --partial: the commit those runs were made by (a run from a worktree frozen at it)")
     a.set_defaults(func=_add)
 
 
 def _add(args) -> int:
-    result = add_records(args.paths, args.out)
+    result = add_records(args.paths, args.out, partial=args.partial, commit=args.commit)
     print(result.describe())
     for run_id in result.added + result.replaced:
         print(f"  {run_id}.json")

@@ -28,6 +28,18 @@ numbers and what they were::
     evals                  every evaluation point (evals.jsonl): step, returns, mean, std, se, n
     final                  the final metrics (final_return, best_return, ...)
 
+and, optional (version 1 records without them are records of finished runs)::
+
+    partial                true: a snapshot of a run folder that holds no record.json (a run
+                           still going, stopped, or made by a moma from before records), taken by
+                           ``moma.results.snapshot_record``; its ``final`` is that of the last
+                           evaluation so far, its ``finished`` the time of that evaluation, and
+                           fields the folder does not hold are null
+    snapshot               with ``partial``: {"checkpoint": whether the folder held a checkpoint
+                           (the run can go on from it), "state": the runner's status (running,
+                           failed, ...; null when not known), "last_step": the last evaluation's
+                           step (null: none yet)}
+
 Numbers that are not finite are written as null (JSON has no NaN). ``read_record`` reads one back,
 bounded and checked, with one-line errors naming the file.
 """
@@ -219,6 +231,20 @@ def check_record(record: Any, path: str | os.PathLike) -> None:
     for key, value in record["final"].items():
         if value is not None and not _number(value):
             raise bad(f"final.{key} is {_kind(value)}, expected a number or null")
+    partial = record.get("partial", False)
+    if not isinstance(partial, bool):
+        raise bad(f"field 'partial' is {_kind(partial)}, expected true or false")
+    snapshot = record.get("snapshot")
+    if partial or snapshot is not None:
+        if not partial:
+            raise bad("field 'snapshot' belongs to a partial record ('partial': true)")
+        if not isinstance(snapshot, dict) or not isinstance(snapshot.get("checkpoint"), bool):
+            raise bad("a partial record needs 'snapshot': an object whose 'checkpoint' is true or false")
+        last = snapshot.get("last_step")
+        if last is not None and (not isinstance(last, int) or isinstance(last, bool)):
+            raise bad(f"snapshot.last_step is {_kind(last)}, expected an integer or null")
+        if snapshot.get("state") is not None and not isinstance(snapshot["state"], str):
+            raise bad(f"snapshot.state is {_kind(snapshot['state'])}, expected a string or null")
 
 
 def _number(value: Any) -> bool:
