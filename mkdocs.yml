@@ -24,15 +24,18 @@ theme:
         name: light mode
 
 # docs/hooks.py serves KaTeX (see below) and expands `<!-- config-table: moma.algorithms.bc.Config -->` into a table of every
-# field of that dataclass (name, type, default, help), read from the code at build time.
+# field of that dataclass (name, type, default, help), read from the code at build time, and the
+# results page's `<!-- results-table -->` and `<!-- results-figure -->` from the run records in results/.
 hooks:
   - docs/hooks.py
 
 # hooks.py is build code, not a page; tools/ holds the npm packages of the build and of the
-# browser check (KaTeX is copied from there into assets/katex/ by hooks.py)
+# browser check (KaTeX is copied from there into assets/katex/ by hooks.py); img/bounds/ is the
+# committed output of `moma bounds --out docs/img/bounds`, whose bounds.md is not a page
 exclude_docs: |
   hooks.py
   tools/
+  img/bounds/bounds.md
 
 # maths: pymdownx.arithmatex (generic) leaves \( \) and \[ \] in .arithmatex elements, and KaTeX,
 # served from the site itself, renders them (no CDN: the pages work offline)

@@ -1,5 +1,6 @@
-"""MkDocs hooks: tables of a Config dataclass's fields, read from the code at build time, and
-KaTeX served from the site itself.
+"""MkDocs hooks: tables of a Config dataclass's fields, read from the code at build time, the
+results page's tables and figure made from the run records in ``results/``, and KaTeX served from
+the site itself.
 
 A page writes ``<!-- config-table: moma.algorithms.bc.Config -->`` and gets a markdown table of
 every field of that dataclass: name, type, default and help. The help is the field's
@@ -8,6 +9,13 @@ comment on the field's line or on the lines just above it (the online learners w
 Tables 8 to 10 there). Inherited fields are included, so SQIL's and AdRIL's tables show the SAC
 settings of ``OffPolicyConfig`` too. A dotted path that does not import, or that is not a
 dataclass, fails the build.
+
+The results page writes ``<!-- results-table -->`` and ``<!-- results-figure -->``: they become
+the table of every result in the results tree (``moma.results_page.results_table``: per seed,
+mean ± s.e., the IQM with its rliable interval, the paper's value) and an image of the learning
+curves against the paper's (``moma.results_page.curves_png``), drawn at build time and served as
+``img/results-curves.png``. The tree is the repository's ``results/`` (``MOMA_RESULTS_DIR``
+names another, for a test), so the page cannot disagree with the records.
 
 KaTeX (its script, stylesheet, fonts, auto-render extension and licence) is copied into the site
 under ``assets/katex/`` from the npm package that ``make docs`` installs into ``docs/tools``
@@ -32,6 +40,10 @@ from pathlib import Path
 from mkdocs.structure.files import File
 
 MARKER = re.compile(r"<!--\s*config-table:\s*([\w.]+)\s*-->")
+RESULTS_TABLE = re.compile(r"<!--\s*results-table\s*-->")
+RESULTS_FIGURE = re.compile(r"<!--\s*results-figure\s*-->")
+RESULTS_PNG = "img/results-curves.png"
+ROOT = Path(__file__).resolve().parent.parent
 _FIELD_LINE = re.compile(r"^\s*(\w+)\s*:")
 KATEX = Path(__file__).resolve().parent / "tools" / "node_modules" / "katex"
 # what the pages load (mkdocs.yml's extra_css and extra_javascript), the fonts katex.min.css names,
@@ -111,8 +123,39 @@ def config_table(path: str) -> str:
     return "\n".join(rows)
 
 
+def results_dir() -> Path:
+    """The results tree the page is made from: ``MOMA_RESULTS_DIR``, else the repository's ``results/``."""
+    return Path(os.environ.get("MOMA_RESULTS_DIR") or ROOT / "results")
+
+
+_RESULTS: dict[str, tuple[str, bytes]] = {}
+
+
+def results_parts() -> tuple[str, bytes]:
+    """The results table (markdown) and curves (PNG) of ``results_dir()``, made once per build."""
+    key = str(results_dir())
+    if key not in _RESULTS:
+        from moma.results_page import page_parts
+
+        _RESULTS.clear()
+        _RESULTS[key] = page_parts(results_dir())
+    return _RESULTS[key]
+
+
+def on_pre_build(config):  # MkDocs hook signature: a rebuild (mkdocs serve) reads the records again
+    _RESULTS.clear()
+
+
 def on_page_markdown(markdown: str, page, config, files) -> str:  # noqa: ARG001 (MkDocs hook signature)
-    return MARKER.sub(lambda m: config_table(m.group(1)), markdown)
+    markdown = MARKER.sub(lambda m: config_table(m.group(1)), markdown)
+    if RESULTS_TABLE.search(markdown) or RESULTS_FIGURE.search(markdown):
+        table, _ = results_parts()
+        depth = page.file.src_uri.count("/")
+        image = "../" * depth + RESULTS_PNG
+        markdown = RESULTS_TABLE.sub(lambda m: table, markdown)
+        markdown = RESULTS_FIGURE.sub(
+            lambda m: f"![learning curves over seeds, from the run records, against the paper's]({image})", markdown)
+    return markdown
 
 
 def katex_files(site_dir: str) -> list[File]:
@@ -128,6 +171,8 @@ def katex_files(site_dir: str) -> list[File]:
 
 
 def on_files(files, config):  # MkDocs hook signature
+    _, png = results_parts()
+    files.append(File.generated(config, RESULTS_PNG, content=png))
     if os.environ.get("MOMA_DOCS_WITHOUT_KATEX") == "1":  # a text-only build (tests/test_docs.py)
         return files
     for f in katex_files(config["site_dir"]):
