@@ -139,3 +139,27 @@ def test_the_cli_adds_a_partial_record_with_its_commit(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "1 records added" in done.stdout and f"{RUN_ID}.json" in done.stdout
     assert read_record(out / f"{RUN_ID}.json")["moma"]["commit"] == COMMIT
+
+
+def test_a_snapshot_of_a_stopped_or_finished_run_says_which(tmp_path):
+    import socket
+
+    from moma.results_page import _seed_cell
+
+    run = make_run(tmp_path / "a")
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    status = json.loads((run / "status.json").read_text())
+    (run / "status.json").write_text(json.dumps({**status, "host": socket.gethostname(), "pid": dead.pid}))
+    stopped = snapshot_record(run)
+    assert stopped["snapshot"]["state"] == "interrupted"  # its process is gone: it goes on only when started again
+    assert _seed_cell(stopped) == "s0: -2.0 (at 50k of 500k; partial, interrupted)"
+    # a runner's run that finished under a moma from before records: final.json has its metrics
+    done = make_run(tmp_path / "b", checkpoint=False)
+    (done / "status.json").write_text(json.dumps({**status, "state": "complete"}))
+    (done / "final.json").write_text(json.dumps({"run_id": RUN_ID, "metrics": {"final_return": -2.0, "steps": 50000.0},
+                                                 "duration_s": 1300.0}))
+    record = snapshot_record(done)
+    assert record["final"] == {"final_return": -2.0, "steps": 50000.0}
+    assert record["snapshot"] == {"checkpoint": False, "state": "complete", "last_step": 50000}
+    assert _seed_cell(record) == "s0: -2.0 (at 50k of 500k; partial, finished before records)"

@@ -173,13 +173,16 @@ def snapshot_record(run_dir: str | os.PathLike, commit: str | None = None) -> di
     evaluation so far), the metrics' time at the last evaluation (``wall_s``), ``final.json``
     when the run finished, and whether a checkpoint is there (``snapshot.checkpoint``: the run
     can go on). ``final`` holds the last evaluation's return (``final_return``,
-    ``final_return_se``), the best so far and its step (``steps``); ``finished`` is the time the
-    last evaluation was written. ``moma.commit`` is ``commit``, the commit the run was made by
+    ``final_return_se``), the best so far and its step (``steps``), or final.json's metrics when
+    the runner finished it; ``finished`` is the time the last evaluation was written;
+    ``snapshot.state`` is the runner's state (``interrupted`` for a run whose process on this
+    host is gone), None for a run without status.json. ``moma.commit`` is ``commit``, the commit the run was made by
     (None: not known); ``versions`` and ``machine`` are those of the process taking the
     snapshot (take it where the run ran), with the run's own thread settings when its
     config.json holds them. The same folder snapshot twice with no evaluation between gives the
     same record. Refuses (``ConfigError``) a folder with a record (add that instead) or without
     a config.json, and a commit that is not a hex hash."""
+    from moma.experiments.store import effective_state
     from moma.logging import METRICS_JSONL, read_jsonl
 
     run_dir = Path(run_dir)
@@ -234,7 +237,7 @@ def snapshot_record(run_dir: str | os.PathLike, commit: str | None = None) -> di
         "versions": versions(), "machine": where, "started": str(started), "finished": str(finished),
         "wall_s": round(wall_s, 3), "resumed": bool(status.get("resumed", False)) or int(status.get("starts", 1) or 1) > 1,
         "evals": evals, "final": final, "partial": True,
-        "snapshot": {"checkpoint": (run_dir / CHECKPOINT).is_file(), "state": status.get("state"),
+        "snapshot": {"checkpoint": (run_dir / CHECKPOINT).is_file(), "state": effective_state(status) if status else None,
                      "last_step": None if last is None else int(last["step"])},
     }
     from moma.training.record import _plain

@@ -209,7 +209,8 @@ def _seed_cell(record: Mapping[str, Any]) -> str:
         budget = (record.get("budget") or {}).get("steps")
         last = (record.get("snapshot") or {}).get("last_step")
         where = "no evaluation yet" if last is None else f"at {_steps(last)}" + (f" of {_steps(budget)}" if budget else "")
-        going = "still running" if (record.get("snapshot") or {}).get("state") == "running" else "not finished"
+        state = (record.get("snapshot") or {}).get("state")
+        going = {"running": "still running", "complete": "finished before records"}.get(state, state or "not finished")
         text = f"{text} ({where}; partial, {going})" if last is not None else f"({where}; partial, {going})"
     return f"s{record['seed']}: {text}"
 
