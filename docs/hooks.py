@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import html
 import importlib
+import importlib.util
 import inspect
 import os
 import re
@@ -136,6 +137,10 @@ def results_parts() -> tuple[str, bytes]:
     key = str(results_dir())
     if key not in _RESULTS:
         from moma.results_page import page_parts
+
+        if importlib.util.find_spec("rliable") is None:
+            raise ModuleNotFoundError("the results page's intervals need rliable: run `make docs` "
+                                      "(or pip install -e \".[docs]\")")
 
         _RESULTS.clear()
         _RESULTS[key] = page_parts(results_dir())

@@ -33,11 +33,10 @@ import re
 from pathlib import Path
 from typing import Any, Iterable
 
-from moma.errors import ConfigError
+from moma.errors import ConfigError, DataError
 from moma.logging import METRICS_JSONL
-from moma.errors import DataError
-from moma.training.record import (RECORD, RUN_ID, FORMAT, VERSION, checkout_root, check_record, machine, read_record,
-                                  run_id_for, versions, write_record)
+from moma.training.record import (FORMAT, RECORD, RUN_ID, VERSION, _plain, check_record, checkout_root, machine,
+                                  read_record, run_id_for, versions, write_record)
 from moma.training.run import CHECKPOINT, CONFIG, EVALS
 
 __all__ = ["AddedRecords", "add_records", "default_results_dir", "read_record", "read_records", "snapshot_record"]
@@ -183,7 +182,7 @@ def snapshot_record(run_dir: str | os.PathLike, commit: str | None = None) -> di
     same record. Refuses (``ConfigError``) a folder with a record (add that instead) or without
     a config.json, and a commit that is not a hex hash."""
     from moma.experiments.store import effective_state
-    from moma.logging import METRICS_JSONL, read_jsonl
+    from moma.logging import read_jsonl
 
     run_dir = Path(run_dir)
     if (run_dir / RECORD).exists():
@@ -240,8 +239,6 @@ def snapshot_record(run_dir: str | os.PathLike, commit: str | None = None) -> di
         "snapshot": {"checkpoint": (run_dir / CHECKPOINT).is_file(), "state": effective_state(status) if status else None,
                      "last_step": None if last is None else int(last["step"])},
     }
-    from moma.training.record import _plain
-
     record = _plain(record)
     check_record(record, run_dir)
     return record
