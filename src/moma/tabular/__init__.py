@@ -2,8 +2,9 @@
 
 - ``mdp``: ``TabularMDP`` (validated P[s, a, s'], r[s, a], init, T), occupancies, Q / V / J,
   optimal and soft (max-entropy) value iteration, the causal entropy H(pi) of Lemma 8.
-- ``payoffs``: U_1, U_2, U_3 as moment vectors; box and linear moment classes; exact best
-  responses and sup_f U_j; recoverability H.
+- ``payoffs``: U_1, U_2, U_3 as moment vectors; the ``MomentClass`` protocol and its box and
+  linear kinds (its docstring says how to add one); exact best responses and sup_f U_j;
+  recoverability H.
 - ``solvers``: Theorem 1's primal (``solve_primal``) and dual (``solve_dual``) game solvers.
 - ``constructions``: UNICYCLE (Lemma 7), the one-state, trap and H-recoverable MDPs.
 - ``bounds``: worst gaps by LP / search, ``run_bounds`` (Table 1's slopes), Lemma 8's check,
@@ -36,6 +37,8 @@ from moma.tabular.mdp import (
     value,
 )
 from moma.tabular.payoffs import (
+    BoxClass,
+    LinearClass,
     MomentClass,
     best_response,
     box_class,
@@ -50,8 +53,8 @@ from moma.tabular.payoffs import (
 from moma.tabular.solvers import SolverResult, solve_dual, solve_primal, theorem1_parameters
 
 __all__ = [
-    "Construction", "MomentClass", "SolverResult", "TabularMDP", "as_policy", "best_response",
-    "box_class", "default_class", "imitation_gap", "linear_class", "moment_vector", "occupancy",
+    "BoxClass", "Construction", "LinearClass", "MomentClass", "SolverResult", "TabularMDP",
+    "as_policy", "best_response", "box_class", "default_class", "imitation_gap", "linear_class", "moment_vector", "occupancy",
     "off_q_trap", "optimal_policy", "payoff", "policy_entropy", "q_values", "random_mdp",
     "random_policy", "recoverability", "recoverable_mdp", "reward_gap_mdp", "soft_value_iteration",
     "solve_dual", "solve_primal", "state_occupancy", "sup_payoff", "theorem1_parameters",

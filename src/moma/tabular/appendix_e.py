@@ -207,9 +207,10 @@ def psdp(mdp: TabularMDP, pi_E, cls: MomentClass | None = None) -> PSDPResult:
     """Backward-in-time reward-moment matching (E.2, PSDP-style), each step an exact LP.
 
     For t = T-1 down to 0: with pi_{t+1:} fixed, choose pi_t(. | s) at the expert's states
-    (d^E_t(s) > 0) to minimise sup_{f in F_r} <m_t(pi_t), f> = B ||G m_t||_1 (G = identity for the
-    box class, phi^T for a linear class with 'box' on w). Unvisited states keep the uniform
-    policy. The result is non-stationary even when pi_E is not.
+    (d^E_t(s) > 0) to minimise sup_{f in F_r} <m_t(pi_t), f> = c ||G m_t||_1, the class's L1 form
+    (``MomentClass.l1_form``: G the identity and c = B for the box class, G = phi^T for a linear
+    class with 'box' on w). Unvisited states keep the uniform policy. The result is
+    non-stationary even when pi_E is not.
 
     Args:
         cls: the reward-moment class F_r, stationary (rewards are): default box [-1, 1].
@@ -218,10 +219,8 @@ def psdp(mdp: TabularMDP, pi_E, cls: MomentClass | None = None) -> PSDPResult:
     cls = box_class(1.0, stationary=True) if cls is None else cls
     if not cls.stationary:
         raise ConfigError("psdp matches stationary reward moments: pass a stationary class")
-    if not cls.is_box and cls.constraint != "box":
-        raise ConfigError("psdp supports box classes and linear classes with 'box' on w")
     S, A, T = mdp.S, mdp.A, mdp.T
-    G = np.eye(S * A) if cls.is_box else cls.features.reshape(S * A, -1).T  # (K, S A)
+    (G,), scale = cls.l1_form(1, S, A)  # G: (K, S A), one step's L1 form
     d_E = state_occupancy(mdp, pi_E)
     pi = uniform_policy(mdp)
     values = np.zeros(T)
@@ -234,7 +233,7 @@ def psdp(mdp: TabularMDP, pi_E, cls: MomentClass | None = None) -> PSDPResult:
         m0 = np.einsum("s,sa,sak->k", d_E[t, states], pi_E[t, states], nu[states]) / T
         x = _min_l1_lp(G @ Dx, G @ m0, len(states), A)
         pi[t, states] = x.reshape(len(states), A)
-        values[t] = cls.bound * np.abs(G @ (Dx @ x - m0)).sum()
+        values[t] = scale * np.abs(G @ (Dx @ x - m0)).sum()
         Z = _state_future(mdp, pi[t], nu)
     return PSDPResult(pi, values, value(mdp, pi_E) - value(mdp, pi))
 
@@ -259,9 +258,8 @@ def offq_solution(mdp: TabularMDP, pi_E, cls: MomentClass | None = None) -> tupl
     (unvisited states keep the uniform policy). Returns (policy (T, S, A), its sup U_2)."""
     pi_E = as_policy(pi_E, mdp, "pi_E")
     cls = box_class(float(mdp.T)) if cls is None else cls
-    if not cls.is_box and cls.constraint != "box":
-        raise ConfigError("offq_solution supports box classes and linear classes with 'box' on w")
     S, A, T = mdp.S, mdp.A, mdp.T
+    G, _ = cls.l1_form(T, S, A)  # the LP below minimises the L1 norm, so c does not matter
     d_E = state_occupancy(mdp, pi_E)
     visited = [(t, s) for t in range(T) for s in range(S) if d_E[t, s] > 1e-15]
     # M_2[t, s, a] = d^E_t(s) (x_{t,s,a} - pi_E(a|s)) / T: a diagonal map of x
@@ -274,11 +272,8 @@ def offq_solution(mdp: TabularMDP, pi_E, cls: MomentClass | None = None) -> tupl
             D[row, i * A + a] = d_E[t, s] / T
             m0[row] = d_E[t, s] * pi_E[t, s, a] / T
     D = D.tocsr()
-    Sum = sp.hstack([sp.identity(S * A)] * T) if cls.stationary else sp.identity(T * S * A)
-    rows = 1 if cls.stationary else T
-    G = sp.identity(rows * S * A) if cls.is_box else sp.kron(
-        sp.identity(rows), sp.csr_matrix(cls.features.reshape(S * A, -1).T))
-    Dg, mg = (G @ Sum @ D).toarray(), G @ (Sum @ m0)
+    G = sp.block_diag([sp.csr_matrix(g) for g in G], format="csr")
+    Dg, mg = (G @ cls.fold_steps(D, T, S, A)).toarray(), G @ cls.fold_steps(m0, T, S, A)
     x = _min_l1_lp(Dg, mg, len(visited), A).reshape(len(visited), A)
     pi = uniform_policy(mdp)
     for i, (t, s) in enumerate(visited):

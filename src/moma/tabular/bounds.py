@@ -67,8 +67,8 @@ class WorstGap:
 
 
 def _moment_operator(j: int, mdp: TabularMDP, pi_E: np.ndarray, cls: MomentClass):
-    """(L, m0) with M_j = L rho - m0 flattened, already summed over t for a stationary class
-    and projected on the features for a linear ('box' on w) class, so sup_f U_j = B ||L rho - m0||_1."""
+    """(L, m0, c) with M_j = L rho - m0 flattened, then folded onto the class's time rows and
+    mapped by its L1 form (``MomentClass.l1_form``), so that sup_f U_j = c ||L rho - m0||_1."""
     T, S, A = mdp.T, mdp.S, mdp.A
     n = T * S * A
     if j == 1:
@@ -79,16 +79,11 @@ def _moment_operator(j: int, mdp: TabularMDP, pi_E: np.ndarray, cls: MomentClass
         blocks = [np.eye(A) - np.outer(pi_E[t, s], np.ones(A)) for t in range(T) for s in range(S)]
         L = sp.block_diag(blocks, format="csr") / T
         m0 = np.zeros(n)
-    if cls.stationary:
-        Sum = sp.hstack([sp.identity(S * A)] * T, format="csr")  # sums the T steps
-        L, m0 = Sum @ L, Sum @ m0
-    if not cls.is_box:
-        if cls.constraint != "box":
-            raise ConfigError("the gap LP supports box classes and linear classes with 'box' on w")
-        rows = 1 if cls.stationary else T
-        G = sp.kron(sp.identity(rows), sp.csr_matrix(cls.features.reshape(S * A, -1).T))
-        L, m0 = G @ L, G @ m0
-    return sp.csr_matrix(L), np.asarray(m0)
+    G, scale = cls.l1_form(T, S, A)
+    L, m0 = cls.fold_steps(L, T, S, A), cls.fold_steps(m0, T, S, A)
+    G = sp.block_diag([sp.csr_matrix(g) for g in G], format="csr")
+    L, m0 = G @ L, G @ m0
+    return sp.csr_matrix(L), np.asarray(m0), scale
 
 
 def _flow_constraints(mdp: TabularMDP):
@@ -112,20 +107,20 @@ def policy_from_occupancy(mdp: TabularMDP, rho: np.ndarray, fallback: np.ndarray
 def max_gap_lp(j: int, mdp: TabularMDP, pi_E, budget: float, cls: MomentClass) -> WorstGap:
     """Exact max of J(pi_E) - J(pi) subject to sup_{f in F} U_j(pi, f) <= budget (j = 1 or 3).
 
-    Variables: rho (T S A) >= 0 on the flow polytope and u >= |L rho - m0|; B sum u <= budget.
+    Variables: rho (T S A) >= 0 on the flow polytope and u >= |L rho - m0|; c sum u <= budget.
     """
     j = check_moment(j)
     if j == 2:
         raise ConfigError("U_2 is not linear in the occupancy: use max_gap_offq")
     pi_E = as_policy(pi_E, mdp, "pi_E")
-    L, m0 = _moment_operator(j, mdp, pi_E, cls)
+    L, m0, scale = _moment_operator(j, mdp, pi_E, cls)
     n, m = L.shape[1], L.shape[0]
     A_eq, b_eq = _flow_constraints(mdp)
     I = sp.identity(m, format="csr")
     A_ub = sp.vstack([
         sp.hstack([L, -I]),  # L rho - m0 <= u
         sp.hstack([-L, -I]),  # -(L rho - m0) <= u
-        sp.hstack([sp.csr_matrix((1, n)), sp.csr_matrix(np.full((1, m), cls.bound))]),
+        sp.hstack([sp.csr_matrix((1, n)), sp.csr_matrix(np.full((1, m), scale))]),
     ], format="csr")
     b_ub = np.concatenate([m0, -m0, [budget]])
     r = np.broadcast_to(mdp.r, (mdp.T, mdp.S, mdp.A)).ravel()
@@ -159,10 +154,9 @@ def _worst_off_support(mdp: TabularMDP, pi_E: np.ndarray, support: np.ndarray):
 def max_gap_offq(mdp: TabularMDP, pi_E, budget: float, cls: MomentClass) -> WorstGap:
     """Worst gap found among the off-Q learners with sup_f U_2(pi, f) <= budget, by a search
     over the family described in the module docstring (box classes)."""
-    if not cls.is_box:
-        raise ConfigError("the off-Q search supports box classes")
     pi_E = as_policy(pi_E, mdp, "pi_E")
-    T, B = mdp.T, cls.bound
+    T = mdp.T
+    B = cls.box_widths(T, mdp.S)[:, :, None]  # (T, S, 1) half-widths of the box
     dE = state_occupancy(mdp, pi_E)
     support = dE > 1e-15
     Qw, Vw, w = _worst_off_support(mdp, pi_E, support)

@@ -22,14 +22,39 @@ Appendix E.1 (Lemma 9) needs non-stationary reward-payoff moments too, for the s
 
 A sup over a class of a linear function is its support function: the dual norm of M for box
 classes (closed form), a small LP (HiGHS) for linear classes whose values must stay in [-B, B].
+
+Adding a moment class
+---------------------
+A moment class is an implementation of the ``MomentClass`` protocol (an abstract base class).
+The solvers, the bounds and Appendix E call only its methods, never ask which kind it is, so a
+new kind is one subclass and no edit elsewhere. ``BoxClass`` and ``LinearClass`` are the two
+kinds moma ships (``box_class`` and ``linear_class`` build them). A kind sets ``bound`` (the B
+of the payoff scale k = 2B) and ``stationary``, and implements:
+
+- ``best_response(M)``: the exact sup of sum(M * f) over the class and a maximiser, for every
+  payoff, ``sup_payoff`` and the primal solver. ``describe()``: one line for tables.
+- For the dual solver, its parameters x (f itself for a box, w for a linear class):
+  ``initial_params``, ``to_moment`` (x -> f), ``gradient`` (its adjoint), ``project`` onto the
+  class and ``dual_step`` (how much the parametrisation scales the gradient).
+- For the exact LPs (``bounds.max_gap_lp``, ``appendix_e.psdp``, ``appendix_e.offq_solution``):
+  ``l1_form``, when the sup is an L1 norm c ||G M||_1 (the class is the image of a box), with
+  ``fold_steps`` (inherited: sums over t when stationary). For the off-Q search
+  (``bounds.max_gap_offq``): ``box_widths``, when the class is a box.
+
+What a kind cannot do it leaves to the base class, which raises a ``ConfigError`` naming the
+class and the missing method. A per-step box |f_t| <= T - t, say, is a dataclass with
+``best_response`` (f_t = (T - t) sign(M_t)), the parameter methods of a box with that clip, and
+``l1_form`` and ``box_widths`` scaled by T - t; tests/tabular/test_moment_protocol.py has it.
 """
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from moma.errors import ConfigError
@@ -46,61 +71,263 @@ def check_moment(j: int) -> int:
     return int(j)
 
 
-@dataclass(frozen=True)
-class MomentClass:
-    """A class F of moments f_t(s, a).
+class _MomentClassMeta(abc.ABCMeta):
+    """Keeps ``MomentClass(bound=..., stationary=..., features=..., constraint=...)`` working:
+    called on the protocol itself, it builds the ``BoxClass`` or ``LinearClass`` those fields
+    describe, as it did when MomentClass was one dataclass."""
 
-    Attributes:
-        bound: B. Full box class: every f with values in [-B, B]. Linear class: the radius of
-            the constraint on w.
-        stationary: f the same at every t (shape (S, A)) or one f_t per step.
-        features: None for the full box class, else phi of shape (S, A, K): f = w . phi(s, a).
-        constraint: for linear classes, ``"box"`` (|w_k| <= B), ``"l2"`` (||w||_2 <= B) or
-            ``"values"`` (|w . phi(s, a)| <= B for every (s, a): the box class restricted to the
-            span of phi, an LP).
+    def __call__(cls, *args, **kwargs):
+        if cls is MomentClass:
+            return _from_fields(*args, **kwargs)
+        return super().__call__(*args, **kwargs)
+
+
+class MomentClass(abc.ABC, metaclass=_MomentClassMeta):
+    """The protocol every moment class F implements; see "Adding a moment class" above.
+
+    Attributes (every kind):
+        bound: B, the range the payoff scale k = 2B (``payoff_scale``) and Lemma 8's Q_M
+            (``solvers.q_range``) are written with: |f| <= B for a box, the radius on w for a
+            linear class.
+        stationary: f the same at every t, or one f_t per step.
     """
+
+    bound: float
+    stationary: bool
+
+    # -- what every kind says: its best response and its name ----------------------------------
+
+    @abc.abstractmethod
+    def best_response(self, M: np.ndarray) -> tuple[float, np.ndarray]:
+        """The exact sup over F of sum(M * f) for M of shape (T, S, A), and a maximiser f of
+        shape (T, S, A)."""
+
+    @abc.abstractmethod
+    def describe(self) -> str:
+        """One line for tables and logs."""
+
+    def payoff_scale(self) -> float:
+        """k = 2B: sup |U_j| over all policies and f (each step's moment vector has L1 norm at
+        most 2 / T)."""
+        return 2.0 * self.bound
+
+    # -- its parameters: what the dual solver's f player moves ---------------------------------
+
+    def initial_params(self, T: int, S: int, A: int) -> np.ndarray:
+        """x_0 = 0, in the shape of the class's parameters (f itself for a box)."""
+        raise self._unsupported("the dual solver (initial_params)")
+
+    def to_moment(self, x: np.ndarray, T: int) -> np.ndarray:
+        """f(x), broadcast to (T, S, A)."""
+        raise self._unsupported("the dual solver (to_moment)")
+
+    def gradient(self, M: np.ndarray) -> np.ndarray:
+        """d sum(M * f(x)) / dx for M of shape (T, S, A): the adjoint of ``to_moment``."""
+        raise self._unsupported("the dual solver (gradient)")
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """Euclidean projection of parameters x onto the class."""
+        raise self._unsupported("the dual solver (project)")
+
+    def dual_step(self, eta: float, T: int) -> float:
+        """The f player's base step, from eta, the step for a per-step box: divided by how much
+        more the payoff's gradient moves per unit of x (T for a stationary class, whose
+        gradient sums T steps; max ||phi||^2 for a linear one)."""
+        raise self._unsupported("the dual solver (dual_step)")
+
+    # -- an L1 form: what the exact LPs of ``bounds`` and ``appendix_e`` need ------------------
+
+    def fold_steps(self, X, T: int, S: int, A: int):
+        """X, whose T S A rows are moment entries (t-major), folded onto the class's time rows:
+        summed over t for a stationary class, unchanged otherwise (works on sparse matrices)."""
+        if not self.stationary:
+            return X
+        Sum = sp.hstack([sp.identity(S * A)] * T, format="csr")  # sums the T steps
+        return Sum @ X
+
+    def l1_form(self, T: int, S: int, A: int) -> tuple[np.ndarray, float]:
+        """(G, c): G of shape (R, K, S A), R the class's time rows (1 if stationary, else T),
+        such that sup_f sum(M * f) = c sum_r ||G[r] M_r||_1, M_r the rows of ``fold_steps(M)``.
+        Kinds that are not the image of a box have none (the default raises ConfigError)."""
+        raise self._unsupported("an exact LP (l1_form)")
+
+    def box_widths(self, T: int, S: int) -> np.ndarray:
+        """(T, S) half-widths b when the class is the box |f_t(s, a)| <= b_t(s) (every action
+        alike), which the off-Q search needs; other kinds raise ConfigError."""
+        raise self._unsupported("the off-Q search (box_widths)")
+
+    def _unsupported(self, what: str) -> ConfigError:
+        return ConfigError(f"{type(self).__name__} ({self.describe()}) does not support {what}")
+
+
+def _check_bound(bound: float) -> None:
+    if not np.isfinite(bound) or bound <= 0:
+        raise ConfigError(f"bound = {bound}, expected a finite B > 0")
+
+
+def _time_rows(M: np.ndarray, stationary: bool) -> np.ndarray:
+    """(T', S, A), T' in {1, T}: M summed over t for a stationary class."""
+    return M.sum(axis=0, keepdims=True) if stationary else M
+
+
+@dataclass(frozen=True)
+class BoxClass(MomentClass):
+    """Every f with values in [-B, B] (one f_t per step, or one f for all steps)."""
 
     bound: float = 1.0
     stationary: bool = False
-    features: np.ndarray | None = field(default=None, repr=False)
-    constraint: Constraint = "box"
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.bound) or self.bound <= 0:
-            raise ConfigError(f"bound = {self.bound}, expected a finite B > 0")
-        if self.constraint not in ("box", "l2", "values"):
-            raise ConfigError(f"constraint = {self.constraint!r}, expected 'box', 'l2' or 'values'")
-        if self.features is not None:
-            phi = np.array(self.features, dtype=np.float64)
-            if phi.ndim != 3:
-                raise ConfigError(f"features have shape {phi.shape}, expected (S, A, K)")
-            if not np.all(np.isfinite(phi)):
-                raise ConfigError("features contain non-finite values")
-            phi.setflags(write=False)
-            object.__setattr__(self, "features", phi)
-        elif self.constraint != "box":
-            raise ConfigError("constraint applies to linear classes only: pass features")
+        _check_bound(self.bound)
 
-    @property
-    def is_box(self) -> bool:
-        return self.features is None
+    # the fields of the one-dataclass MomentClass, kept for code that reads them
+    is_box = True
+    features = None
+    constraint = "box"
 
     def describe(self) -> str:
         time = "stationary" if self.stationary else "per-step"
-        if self.is_box:
-            return f"box [-{self.bound:g}, {self.bound:g}], {time}"
+        return f"box [-{self.bound:g}, {self.bound:g}], {time}"
+
+    def best_response(self, M: np.ndarray) -> tuple[float, np.ndarray]:
+        """sup = B ||M||_1 at f = B sign(M), summed over t first when stationary."""
+        M = np.asarray(M, dtype=np.float64)
+        Ms = _time_rows(M, self.stationary)
+        B = self.bound
+        f = B * np.sign(Ms)
+        return float(B * np.abs(Ms).sum()), np.broadcast_to(f, M.shape).copy()
+
+    def initial_params(self, T: int, S: int, A: int) -> np.ndarray:
+        return np.zeros((1 if self.stationary else T, S, A))
+
+    def to_moment(self, x: np.ndarray, T: int) -> np.ndarray:
+        return np.broadcast_to(x, (T,) + x.shape[1:])
+
+    def gradient(self, M: np.ndarray) -> np.ndarray:
+        return _time_rows(M, self.stationary)
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        return np.clip(x, -self.bound, self.bound)
+
+    def dual_step(self, eta: float, T: int) -> float:
+        return eta / (T if self.stationary else 1)
+
+    def l1_form(self, T: int, S: int, A: int) -> tuple[np.ndarray, float]:
+        rows = 1 if self.stationary else T
+        return np.broadcast_to(np.eye(S * A), (rows, S * A, S * A)), self.bound
+
+    def box_widths(self, T: int, S: int) -> np.ndarray:
+        return np.full((T, S), self.bound)
+
+
+@dataclass(frozen=True)
+class LinearClass(MomentClass):
+    """f = w . phi(s, a), phi of shape (S, A, K), with w (one per step, or one for all steps)
+    constrained by ``constraint``: ``"box"`` (|w_k| <= B), ``"l2"`` (||w||_2 <= B) or
+    ``"values"`` (|w . phi(s, a)| <= B for every (s, a): the box class restricted to the span
+    of phi, an LP)."""
+
+    features: np.ndarray = field(repr=False)
+    bound: float = 1.0
+    constraint: Constraint = "box"
+    stationary: bool = False
+
+    def __post_init__(self) -> None:
+        _check_bound(self.bound)
+        if self.constraint not in ("box", "l2", "values"):
+            raise ConfigError(f"constraint = {self.constraint!r}, expected 'box', 'l2' or 'values'")
+        phi = np.array(self.features, dtype=np.float64)
+        if phi.ndim != 3:
+            raise ConfigError(f"features have shape {phi.shape}, expected (S, A, K)")
+        if not np.all(np.isfinite(phi)):
+            raise ConfigError("features contain non-finite values")
+        phi.setflags(write=False)
+        object.__setattr__(self, "features", phi)
+
+    is_box = False
+
+    def describe(self) -> str:
+        time = "stationary" if self.stationary else "per-step"
         return f"linear K={self.features.shape[2]}, {self.constraint} B={self.bound:g}, {time}"
+
+    def best_response(self, M: np.ndarray) -> tuple[float, np.ndarray]:
+        """With v = sum M phi: the dual norm of v for ``box`` (B ||v||_1) and ``l2``
+        (B ||v||_2) constraints, an LP for ``values``."""
+        M = np.asarray(M, dtype=np.float64)
+        T = M.shape[0]
+        Ms = _time_rows(M, self.stationary)
+        B = self.bound
+        phi = self.features
+        if phi.shape[:2] != M.shape[1:]:
+            raise ConfigError(f"features have shape {phi.shape}, expected (S, A, K) = {M.shape[1:]} + (K,)")
+        v = np.einsum("tsa,sak->tk", Ms, phi)  # (T', K)
+        w = np.zeros_like(v)
+        for i, vi in enumerate(v):
+            if self.constraint == "box":
+                w[i] = B * np.sign(vi)
+            elif self.constraint == "l2":
+                n = np.linalg.norm(vi)
+                w[i] = B * vi / n if n > 0 else 0.0
+            else:
+                w[i] = _values_lp(vi, phi.reshape(-1, phi.shape[2]), B)
+        f = np.einsum("tk,sak->tsa", w, phi)
+        val = float(np.sum(v * w))
+        return val, np.broadcast_to(f, (T,) + M.shape[1:]).copy()
+
+    def initial_params(self, T: int, S: int, A: int) -> np.ndarray:
+        return np.zeros((1 if self.stationary else T, self.features.shape[2]))
+
+    def to_moment(self, x: np.ndarray, T: int) -> np.ndarray:
+        f = np.einsum("tk,sak->tsa", x, self.features)
+        return np.broadcast_to(f, (T,) + f.shape[1:])
+
+    def gradient(self, M: np.ndarray) -> np.ndarray:
+        return np.einsum("tsa,sak->tk", _time_rows(M, self.stationary), self.features)
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        B = self.bound
+        if self.constraint == "box":
+            return np.clip(x, -B, B)
+        if self.constraint == "l2":
+            n = np.linalg.norm(x, axis=-1, keepdims=True)
+            return x * np.minimum(1.0, B / np.maximum(n, 1e-300))
+        raise ConfigError("the dual solver supports box classes and linear 'box' / 'l2' classes")
+
+    def dual_step(self, eta: float, T: int) -> float:
+        eta = eta / (T if self.stationary else 1)
+        return eta / max(float(np.max(np.sum(self.features**2, axis=-1))), 1e-12)
+
+    def l1_form(self, T: int, S: int, A: int) -> tuple[np.ndarray, float]:
+        if self.constraint != "box":
+            raise ConfigError(f"an exact LP needs box classes or linear classes with 'box' on w, "
+                              f"not {self.describe()}")
+        rows = 1 if self.stationary else T
+        G = self.features.reshape(S * A, -1).T  # (K, S A)
+        return np.broadcast_to(G, (rows,) + G.shape), self.bound
+
+
+def _from_fields(bound: float = 1.0, stationary: bool = False, features=None,
+                 constraint: Constraint = "box") -> MomentClass:
+    """The one-dataclass constructor: a box class when features is None, else a linear one."""
+    _check_bound(bound)
+    if constraint not in ("box", "l2", "values"):
+        raise ConfigError(f"constraint = {constraint!r}, expected 'box', 'l2' or 'values'")
+    if features is not None:
+        return LinearClass(features=features, bound=bound, constraint=constraint, stationary=stationary)
+    if constraint != "box":
+        raise ConfigError("constraint applies to linear classes only: pass features")
+    return BoxClass(bound=bound, stationary=stationary)
 
 
 def box_class(bound: float = 1.0, stationary: bool = False) -> MomentClass:
     """Every f with values in [-bound, bound]."""
-    return MomentClass(bound=bound, stationary=stationary)
+    return BoxClass(bound=bound, stationary=stationary)
 
 
 def linear_class(features, bound: float = 1.0, constraint: Constraint = "box",
                  stationary: bool = False) -> MomentClass:
     """f = w . phi(s, a) with phi of shape (S, A, K) and w constrained by ``constraint``."""
-    return MomentClass(bound=bound, stationary=stationary, features=features, constraint=constraint)
+    return LinearClass(features=features, bound=bound, constraint=constraint, stationary=stationary)
 
 
 def default_class(j: int, mdp: TabularMDP) -> MomentClass:
@@ -115,7 +342,7 @@ def default_class(j: int, mdp: TabularMDP) -> MomentClass:
 def payoff_scale(cls: MomentClass) -> float:
     """k: sup |U_j| over all policies and f of a box class, 2B (each step's moment vector has
     L1 norm at most 2 / T). Psi{eps}(U_j) returns a k eps-approximate equilibrium."""
-    return 2.0 * cls.bound
+    return cls.payoff_scale()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -170,35 +397,14 @@ def payoff_reference(j: int, mdp: TabularMDP, pi, pi_E, f) -> float:
 
 
 def best_response(M: np.ndarray, cls: MomentClass) -> tuple[float, np.ndarray]:
-    """The exact sup over F of sum(M * f) and a maximiser f of shape (T, S, A).
+    """The exact sup over F of sum(M * f) and a maximiser f of shape (T, S, A):
+    ``cls.best_response(M)``.
 
     Box classes in closed form: sup = B ||M||_1 at f = B sign(M) (summed over t first when
     stationary). Linear classes: with v = sum M phi, the dual norm of v for ``box`` (B ||v||_1)
     and ``l2`` (B ||v||_2) constraints, an LP for ``values``.
     """
-    M = np.asarray(M, dtype=np.float64)
-    T = M.shape[0]
-    Ms = M.sum(axis=0, keepdims=True) if cls.stationary else M  # (T', S, A), T' in {1, T}
-    B = cls.bound
-    if cls.is_box:
-        f = B * np.sign(Ms)
-        return float(B * np.abs(Ms).sum()), np.broadcast_to(f, M.shape).copy()
-    phi = cls.features
-    if phi.shape[:2] != M.shape[1:]:
-        raise ConfigError(f"features have shape {phi.shape}, expected (S, A, K) = {M.shape[1:]} + (K,)")
-    v = np.einsum("tsa,sak->tk", Ms, phi)  # (T', K)
-    w = np.zeros_like(v)
-    for i, vi in enumerate(v):
-        if cls.constraint == "box":
-            w[i] = B * np.sign(vi)
-        elif cls.constraint == "l2":
-            n = np.linalg.norm(vi)
-            w[i] = B * vi / n if n > 0 else 0.0
-        else:
-            w[i] = _values_lp(vi, phi.reshape(-1, phi.shape[2]), B)
-    f = np.einsum("tk,sak->tsa", w, phi)
-    val = float(np.sum(v * w))
-    return val, np.broadcast_to(f, (T,) + M.shape[1:]).copy()
+    return cls.best_response(M)
 
 
 def _values_lp(v: np.ndarray, Phi: np.ndarray, B: float) -> np.ndarray:

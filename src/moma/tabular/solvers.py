@@ -182,17 +182,6 @@ def solve_primal(
     )
 
 
-def _project(x: np.ndarray, cls: MomentClass) -> np.ndarray:
-    """Euclidean projection of f (box class) or w (linear class) onto the class."""
-    B = cls.bound
-    if cls.is_box or cls.constraint == "box":
-        return np.clip(x, -B, B)
-    if cls.constraint == "l2":
-        n = np.linalg.norm(x, axis=-1, keepdims=True)
-        return x * np.minimum(1.0, B / np.maximum(n, 1e-300))
-    raise ConfigError("the dual solver supports box classes and linear 'box' / 'l2' classes")
-
-
 def solve_dual(
     j: int,
     mdp: TabularMDP,
@@ -225,30 +214,17 @@ def solve_dual(
     theorem_alpha, delta_prime = theorem1_parameters(delta, mdp, q_range(j, cls))
     alpha = theorem_alpha if alpha is None else float(alpha)
     T, S, A = mdp.T, mdp.S, mdp.A
-    rows = 1 if cls.stationary else T
-    shape = (rows, S, A) if cls.is_box else (rows, cls.features.shape[2])
-
-    def to_f(x: np.ndarray) -> np.ndarray:
-        f = x if cls.is_box else np.einsum("tk,sak->tsa", x, cls.features)
-        return np.broadcast_to(f, (T, S, A))
-
-    def grad(M: np.ndarray) -> np.ndarray:
-        Ms = M.sum(0, keepdims=True) if cls.stationary else M
-        return Ms if cls.is_box else np.einsum("tsa,sak->tk", Ms, cls.features)
-
     if not alpha > 0:
         raise ConfigError(f"alpha = {alpha}, the dual solver needs a temperature > 0")
-    eta0 = 10.0 * lr * alpha * T**2 / (T if cls.stationary else 1)
-    if not cls.is_box:
-        eta0 /= max(float(np.max(np.sum(cls.features**2, axis=-1))), 1e-12)
-    x = np.zeros(shape)
-    x_sum = np.zeros(shape)
+    eta0 = cls.dual_step(10.0 * lr * alpha * T**2, T)
+    x = cls.initial_params(T, S, A)
+    x_sum = np.zeros_like(x)
     gaps, reg_gaps = [], []
     best, best_pi, best_fbar = np.inf, None, None
     for k in range(1, max_iter + 1):
-        pi_k = regularised_response(j, mdp, pi_E, to_f(x), alpha)
+        pi_k = regularised_response(j, mdp, pi_E, cls.to_moment(x, T), alpha)
         x_sum += x
-        f_bar = to_f(x_sum / k)
+        f_bar = cls.to_moment(x_sum / k, T)
         pi_hat = regularised_response(j, mdp, pi_E, f_bar, alpha)
         M_hat = moment_vector(j, mdp, pi_hat, pi_E)
         gap = best_response(M_hat, cls)[0]
@@ -258,7 +234,7 @@ def solve_dual(
             best, best_pi, best_fbar = gap, pi_hat, f_bar
         if gap <= delta or reg_gaps[-1] <= delta_prime:
             break
-        x = _project(x + eta0 / np.sqrt(k) * grad(moment_vector(j, mdp, pi_k, pi_E)), cls)
+        x = cls.project(x + eta0 / np.sqrt(k) * cls.gradient(moment_vector(j, mdp, pi_k, pi_E)))
     # Step 4 returns argmin_pi U_j(pi, f_bar) - alpha H(pi); we keep the f_bar whose minimiser
     # had the smallest exact gap (the last one unless we hit max_iter).
     return SolverResult(
