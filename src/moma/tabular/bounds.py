@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -439,10 +440,13 @@ def lemma8_check(mdp: TabularMDP, pi_E, j: int, alpha: float, n_iter: int = 30,
     """Run the dual solver for n_iter iterations at temperature alpha (no early stop) and check
     Lemma 8 on the pair (pi_hat, f_bar) it returns, whose regularised duality gap is measured."""
     from moma.tabular.payoffs import default_class
-    from moma.tabular.solvers import q_range, solve_dual
+    from moma.tabular.solvers import NotReachedWarning, q_range, solve_dual
 
     cls = default_class(j, mdp) if cls is None else cls
-    res = solve_dual(j, mdp, pi_E, delta=1e-300, cls=cls, max_iter=n_iter, alpha=alpha)
+    # Theorem 1's own schedule (lr = 1), n_iter steps on purpose: delta = 1e-300 is never reached
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotReachedWarning)
+        res = solve_dual(j, mdp, pi_E, delta=1e-300, cls=cls, max_iter=n_iter, lr=1.0, alpha=alpha)
     i = int(np.argmin(res.gaps))
     reg_gap = max(float(res.reg_gaps[i]), 0.0)
     ent = alpha * mdp.T * (np.log(mdp.A) + np.log(mdp.S))

@@ -8,9 +8,13 @@ we compute exactly at every iteration (``payoffs.best_response``).
   Q_t^{pi_k}(s, .) of the cost that f_k induces (the MDP-E / policy-mirror-descent scheme: by the
   PDL its regret against pi_E splits into per-state expert problems weighted by d^E, so it is
   no-regret); f_k best-responds. Returns the best iterate (step 4 of the primal procedure).
-- ``solve_dual``: f runs projected online gradient ascent; the policy best-responds to
-  U_j(pi, f_k) - alpha H(pi) by soft value iteration. Returns argmin_pi U_j(pi, f_bar) - alpha H(pi)
-  (step 4 of the dual procedure) with alpha and delta' from ``theorem1_parameters``.
+- ``solve_dual``: f runs projected gradient ascent (a backtracking step by default, Theorem 1's
+  fixed anytime schedule for a given ``lr``); the policy best-responds to
+  U_j(pi, f_k) - alpha H(pi) by soft value iteration. Returns argmin_pi U_j(pi, f) - alpha H(pi)
+  (step 4 of the dual procedure; f the iterate, or f_bar for a fixed step) with alpha and
+  delta' from ``theorem1_parameters``.
+
+Both warn (``NotReachedWarning``) when they stop at max_iter with sup_f U_j above delta.
 
 The entropy H. For U_1 and U_3, H is the causal entropy of ``mdp.policy_entropy`` (what soft value
 iteration maximises). U_2 only sees pi on the expert's states, so its regulariser is the causal
@@ -20,6 +24,7 @@ entropy measured on d^E (``policy_entropy(weights=d^E)``); its best response is 
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,16 +56,18 @@ class SolverResult:
     Attributes:
         policy: (T, S, A) the learner's half of the equilibrium.
         gaps: (n_iter,) sup_f U_j(pi, f) of the policy the solver would return at each iteration
-            (primal: that iteration's pi_k; dual: argmin_pi U_j(pi, f_bar_k) - alpha H(pi)).
+            (primal: that iteration's pi_k; dual: argmin_pi U_j(pi, f) - alpha H(pi) with f the
+            iterate f_k for the default step, the average f_bar_k for a fixed lr).
         best_gap: sup_f U_j(policy, f), exact.
         n_iter: iterations run.
         delta: the target.
         reached: best_gap <= delta.
         alpha: entropy temperature (0 for the primal solver).
         delta_prime: the regularised-game accuracy Theorem 1 asks for (dual only, else nan).
-        reg_gaps: (n_iter,) dual only: duality gap of (pi_hat_k, f_bar_k) in the regularised game
-            U_j - alpha H, i.e. sup_f U_j(pi_hat_k, f) - U_j(pi_hat_k, f_bar_k).
-        f: (T, S, A) the last best response (primal) or f_bar (dual).
+        reg_gaps: (n_iter,) dual only: duality gap of (pi_hat_k, f) in the regularised game
+            U_j - alpha H, i.e. sup_f' U_j(pi_hat_k, f') - U_j(pi_hat_k, f), f as for ``gaps``.
+        f: (T, S, A) the last best response (primal), or the dual's f (f_k or f_bar_k) whose
+            policy had the smallest gap.
     """
 
     policy: np.ndarray
@@ -176,10 +183,13 @@ def solve_primal(
         log_pi = log_pi - eta * _policy_losses(j, mdp, pi, pi_E, f)
         log_pi -= log_pi.max(-1, keepdims=True)
         pi = _softmax(log_pi)
-    return SolverResult(
+    res = SolverResult(
         policy=best_pi, gaps=np.array(gaps), best_gap=float(best), n_iter=len(gaps),
         delta=delta, reached=bool(best <= delta), f=f,
     )
+    if not res.reached:
+        _warn_not_reached(f"solve_primal(j={j})", res, "a larger max_iter or another lr")
+    return res
 
 
 def solve_dual(
@@ -189,23 +199,37 @@ def solve_dual(
     delta: float,
     cls: MomentClass | None = None,
     max_iter: int = 2000,
-    lr: float = 1.0,
+    lr: float | None = None,
     alpha: float | None = None,
 ) -> SolverResult:
     """Dual case of Theorem 1: no-regret f player against an entropy-regularised best response.
 
-    f (or w for a linear class) follows projected online gradient ascent on the linear payoff,
-    f_{k+1} = Proj_F(f_k + eta_k M_j(pi_k)), pi_k = argmin U_j(pi, f_k) - alpha H(pi), with the
-    anytime no-regret rate eta_k = eta_0 / sqrt(k). Against a soft best response the f player is
-    doing gradient ascent on a concave function whose gradient M_j(pi(f)) is (1 / (alpha T^2))-
-    Lipschitz per step (pi(f) is a softmax of -f / (alpha T)), so eta_0 = 10 lr alpha T^2 (over T
-    more for a stationary class, whose gradient sums T steps; over max ||phi||^2 for a linear
-    class); a step of the class's diameter instead makes f bounce between its faces. At every iteration
-    we form the returned candidate pi_hat_k = argmin U_j(pi, f_bar_k) - alpha H(pi) and stop when
-    sup_f U_j(pi_hat_k, f) <= delta (checked exactly) or when (pi_hat_k, f_bar_k) is a
-    delta'-approximate equilibrium of the regularised game, which by Theorem 1 implies it.
+    Against a soft best response pi(f) = argmin U_j(pi, f) - alpha H(pi) the f player does
+    gradient ascent on the concave regularised dual g(f) = min_pi U_j(pi, f) - alpha H(pi), whose
+    gradient is M_j(pi(f)) (Danskin) and is (1 / (alpha T^2))-Lipschitz per step (pi(f) is a
+    softmax of -f / (alpha T)). f (or w for a linear class: the class's parameters) moves by
+    projected gradient ascent, x_{k+1} = Proj_F(x_k + eta_k grad_x U_j(pi(f_k), f_k)), with one
+    of two steps:
+
+    - ``lr=None`` (the default): a backtracking step. It starts at eta_0 below, doubles after
+      every accepted step and halves until g rises at least as much as its quadratic model
+      promises (the Armijo test for an L-smooth g, computed exactly). g's maximiser is the
+      regularised equilibrium, whose policy has sup_f U_j <= alpha T (ln|A| + ln|S|) <= delta / 2
+      (Lemma 8), so the candidate pi_hat_k = pi(f_k) reaches delta. ``SolverResult.f`` is f_k.
+    - a number ``lr``: Theorem 1's no-regret schedule eta_k = eta_0 / sqrt(k) with
+      eta_0 = 10 lr alpha T^2 (over T for a stationary class, whose gradient sums T steps; over
+      max ||phi||^2 for a linear class: ``MomentClass.dual_step``), against the average:
+      pi_hat_k = argmin U_j(pi, f_bar_k) - alpha H(pi) (step 4 of the dual procedure), and
+      ``SolverResult.f`` is f_bar_k. A fixed step suits no horizon and payoff at once: on some
+      MDPs lr = 1 needs thousands of iterations where lr = 5 needs a few, on others lr = 5
+      bounces between the class's faces and never reaches delta.
+
+    Both stop when sup_f U_j(pi_hat_k, f) <= delta (checked exactly) or when the pair is a
+    delta'-approximate equilibrium of the regularised game, which by Theorem 1 implies it, and
+    both warn (``NotReachedWarning``) when max_iter ends the run first.
 
     Args:
+        lr: None for the backtracking step, else the scale of the fixed anytime schedule.
         alpha: temperature; defaults to Theorem 1's delta / (2 T (ln|A| + ln|S|)).
     """
     j = check_moment(j)
@@ -213,9 +237,22 @@ def solve_dual(
     cls = default_class(j, mdp) if cls is None else cls
     theorem_alpha, delta_prime = theorem1_parameters(delta, mdp, q_range(j, cls))
     alpha = theorem_alpha if alpha is None else float(alpha)
-    T, S, A = mdp.T, mdp.S, mdp.A
     if not alpha > 0:
         raise ConfigError(f"alpha = {alpha}, the dual solver needs a temperature > 0")
+    if lr is None:
+        res = _dual_backtracking(j, mdp, pi_E, delta, cls, max_iter, alpha, delta_prime)
+    else:
+        res = _dual_anytime(j, mdp, pi_E, delta, cls, max_iter, float(lr), alpha, delta_prime)
+    if not res.reached:
+        hint = ("a larger max_iter or a fixed step lr (e.g. lr=5)" if lr is None else
+                "the default backtracking step (lr=None) or a larger max_iter")
+        _warn_not_reached(f"solve_dual(j={j})", res, hint)
+    return res
+
+
+def _dual_anytime(j, mdp, pi_E, delta, cls, max_iter, lr, alpha, delta_prime) -> SolverResult:
+    """The fixed schedule eta_0 / sqrt(k), candidates from f_bar (see ``solve_dual``)."""
+    T, S, A = mdp.T, mdp.S, mdp.A
     eta0 = cls.dual_step(10.0 * lr * alpha * T**2, T)
     x = cls.initial_params(T, S, A)
     x_sum = np.zeros_like(x)
@@ -241,4 +278,62 @@ def solve_dual(
         policy=best_pi, gaps=np.array(gaps), best_gap=float(best), n_iter=len(gaps),
         delta=delta, reached=bool(best <= delta), alpha=alpha, delta_prime=delta_prime,
         reg_gaps=np.array(reg_gaps), f=np.array(best_fbar),
+    )
+
+
+_MAX_HALVINGS = 60  # 2^-60: the step has underflowed long before; accept and go on
+
+
+def _dual_backtracking(j, mdp, pi_E, delta, cls, max_iter, alpha, delta_prime) -> SolverResult:
+    """Projected gradient ascent on the regularised dual with an Armijo step (see ``solve_dual``)."""
+    T, S, A = mdp.T, mdp.S, mdp.A
+
+    def evaluate(x):
+        """f(x), pi(f), M_j(pi) and g(x) = U_j(pi, f) - alpha H_j(pi), all exact."""
+        f = cls.to_moment(x, T)
+        pi = regularised_response(j, mdp, pi_E, f, alpha)
+        M = moment_vector(j, mdp, pi, pi_E)
+        return f, pi, M, float(np.sum(M * f)) - alpha * regularised_entropy(j, mdp, pi, pi_E)
+
+    eta = cls.dual_step(10.0 * alpha * T**2, T)  # the fixed schedule's first step at lr = 1
+    x = cls.initial_params(T, S, A)
+    f, pi, M, g = evaluate(x)
+    gaps, reg_gaps = [], []
+    best, best_pi, best_f = np.inf, None, None
+    for k in range(1, max_iter + 1):
+        gap = best_response(M, cls)[0]
+        gaps.append(gap)
+        reg_gaps.append(gap - float(np.sum(M * f)))
+        if gap < best:
+            best, best_pi, best_f = gap, pi, f
+        if gap <= delta or reg_gaps[-1] <= delta_prime or k == max_iter:
+            break
+        grad = cls.gradient(M)
+        for _ in range(_MAX_HALVINGS):
+            x_new = cls.project(x + eta * grad)
+            dx = x_new - x
+            new = evaluate(x_new)
+            # g concave and L-smooth: any eta <= 1 / L passes; rounding gets a relative slack
+            promised = float(np.sum(grad * dx)) - float(np.sum(dx * dx)) / (2.0 * eta)
+            if new[3] >= g + promised - 1e-12 * max(1.0, abs(g)):
+                break
+            eta /= 2.0
+        x, (f, pi, M, g) = x_new, new
+        eta *= 2.0
+    return SolverResult(
+        policy=best_pi, gaps=np.array(gaps), best_gap=float(best), n_iter=len(gaps),
+        delta=delta, reached=bool(best <= delta), alpha=alpha, delta_prime=delta_prime,
+        reg_gaps=np.array(reg_gaps), f=np.array(best_f),
+    )
+
+
+class NotReachedWarning(RuntimeWarning):
+    """A game solver used up max_iter before sup_f U_j of its policy reached delta."""
+
+
+def _warn_not_reached(name: str, res: SolverResult, hint: str) -> None:
+    warnings.warn(
+        f"{name} did not reach delta = {res.delta:g} in {res.n_iter} iterations: its best "
+        f"sup_f U_j is {res.best_gap:.4g} (SolverResult.reached is False). Try {hint}.",
+        NotReachedWarning, stacklevel=3,
     )
