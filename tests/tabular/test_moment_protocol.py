@@ -207,3 +207,20 @@ def test_the_one_dataclass_constructor_still_builds_both_kinds():
         MomentClass(constraint="l2")
     with pytest.raises(ConfigError, match="constraint"):
         MomentClass(constraint="linf", features=phi)
+
+
+def test_the_docstrings_example_is_this_class():
+    import textwrap
+
+    from moma.tabular import payoffs
+
+    code = payoffs.__doc__.split("for one:\n\n")[1].split("\n\nand then")[0]
+    ns = {"np": np, "MomentClass": MomentClass}
+    exec("from dataclasses import dataclass\n" + textwrap.dedent(code), ns)
+    theirs, ours = ns["StepsLeftBox"](4), StepsLeftBox(4)
+    M = np.random.default_rng(1).normal(size=(4, 2, 3))
+    assert theirs.best_response(M)[0] == ours.best_response(M)[0]
+    for name in ("project", "gradient"):
+        assert np.array_equal(getattr(theirs, name)(5 * M), getattr(ours, name)(5 * M))
+    assert np.array_equal(theirs.l1_form(4, 2, 3)[0], ours.l1_form(4, 2, 3)[0])
+    assert np.array_equal(theirs.box_widths(4, 2), ours.box_widths(4, 2))

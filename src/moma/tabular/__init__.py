@@ -5,7 +5,8 @@
 - ``payoffs``: U_1, U_2, U_3 as moment vectors; the ``MomentClass`` protocol and its box and
   linear kinds (its docstring says how to add one); exact best responses and sup_f U_j;
   recoverability H.
-- ``solvers``: Theorem 1's primal (``solve_primal``) and dual (``solve_dual``) game solvers.
+- ``solvers``: Theorem 1's primal (``solve_primal``) and dual (``solve_dual``) game solvers;
+  both warn (``NotReachedWarning``) when they stop short of their target.
 - ``constructions``: UNICYCLE (Lemma 7), the one-state, trap and H-recoverable MDPs.
 - ``bounds``: worst gaps by LP / search, ``run_bounds`` (Table 1's slopes), Lemma 8's check,
   ``demo_section`` for ``moma demo``.
@@ -50,10 +51,17 @@ from moma.tabular.payoffs import (
     recoverability,
     sup_payoff,
 )
-from moma.tabular.solvers import SolverResult, solve_dual, solve_primal, theorem1_parameters
+from moma.tabular.solvers import (
+    NotReachedWarning,
+    SolverResult,
+    solve_dual,
+    solve_primal,
+    theorem1_parameters,
+)
 
 __all__ = [
-    "BoxClass", "Construction", "LinearClass", "MomentClass", "SolverResult", "TabularMDP",
+    "BoxClass", "Construction", "LinearClass", "MomentClass", "NotReachedWarning", "SolverResult",
+    "TabularMDP",
     "as_policy", "best_response", "box_class", "default_class", "imitation_gap", "linear_class", "moment_vector", "occupancy",
     "off_q_trap", "optimal_policy", "payoff", "policy_entropy", "q_values", "random_mdp",
     "random_policy", "recoverability", "recoverable_mdp", "reward_gap_mdp", "soft_value_iteration",

@@ -42,9 +42,39 @@ of the payoff scale k = 2B) and ``stationary``, and implements:
   (``bounds.max_gap_offq``): ``box_widths``, when the class is a box.
 
 What a kind cannot do it leaves to the base class, which raises a ``ConfigError`` naming the
-class and the missing method. A per-step box |f_t| <= T - t, say, is a dataclass with
-``best_response`` (f_t = (T - t) sign(M_t)), the parameter methods of a box with that clip, and
-``l1_form`` and ``box_widths`` scaled by T - t; tests/tabular/test_moment_protocol.py has it.
+class and the missing method. The per-step box |f_t| <= T - t (the range of Q_t), for one:
+
+    @dataclass(frozen=True)
+    class StepsLeftBox(MomentClass):
+        T: int
+        stationary = False
+
+        @property
+        def bound(self):
+            return float(self.T)
+
+        def widths(self):                                  # (T, 1, 1): T - t
+            return (self.T - np.arange(self.T, dtype=float))[:, None, None]
+
+        def describe(self):
+            return f"box |f_t| <= {self.T} - t"
+
+        def best_response(self, M):
+            return float(np.sum(self.widths() * np.abs(M))), self.widths() * np.sign(M)
+
+        # the dual solver: x is f itself
+        def initial_params(self, T, S, A): return np.zeros((T, S, A))
+        def to_moment(self, x, T): return x
+        def gradient(self, M): return M
+        def project(self, x): return np.clip(x, -self.widths(), self.widths())
+        def dual_step(self, eta, T): return eta
+
+        # the exact LPs and the off-Q search
+        def l1_form(self, T, S, A): return self.widths()[:, :, :1] * np.eye(S * A), 1.0
+        def box_widths(self, T, S): return np.broadcast_to(self.widths()[:, :, 0], (T, S))
+
+and then ``solve_dual(2, mdp, pi_E, delta, cls=StepsLeftBox(mdp.T))``, ``sup_payoff``,
+``bounds.max_gap_lp`` and the rest take it as they take the built-in kinds.
 """
 
 from __future__ import annotations
