@@ -61,10 +61,10 @@ from moma.tabular.solvers import (
 
 __all__ = [
     "BoxClass", "Construction", "LinearClass", "MomentClass", "NotReachedWarning", "SolverResult",
-    "TabularMDP",
-    "as_policy", "best_response", "box_class", "default_class", "imitation_gap", "linear_class", "moment_vector", "occupancy",
-    "off_q_trap", "optimal_policy", "payoff", "policy_entropy", "q_values", "random_mdp",
-    "random_policy", "recoverability", "recoverable_mdp", "reward_gap_mdp", "soft_value_iteration",
-    "solve_dual", "solve_primal", "state_occupancy", "sup_payoff", "theorem1_parameters",
-    "unicycle", "unicycle_gap", "unicycle_learner", "value",
+    "TabularMDP", "as_policy", "best_response", "box_class", "default_class", "imitation_gap",
+    "linear_class", "moment_vector", "occupancy", "off_q_trap", "optimal_policy", "payoff",
+    "policy_entropy", "q_values", "random_mdp", "random_policy", "recoverability",
+    "recoverable_mdp", "reward_gap_mdp", "soft_value_iteration", "solve_dual", "solve_primal",
+    "state_occupancy", "sup_payoff", "theorem1_parameters", "unicycle", "unicycle_gap",
+    "unicycle_learner", "value",
 ]

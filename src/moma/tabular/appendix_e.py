@@ -259,7 +259,7 @@ def offq_solution(mdp: TabularMDP, pi_E, cls: MomentClass | None = None) -> tupl
     pi_E = as_policy(pi_E, mdp, "pi_E")
     cls = box_class(float(mdp.T)) if cls is None else cls
     S, A, T = mdp.S, mdp.A, mdp.T
-    G, _ = cls.l1_form(T, S, A)  # the LP below minimises the L1 norm, so c does not matter
+    G, _ = cls.l1_operator(T, S, A)  # the LP below minimises the L1 norm: c does not matter
     d_E = state_occupancy(mdp, pi_E)
     visited = [(t, s) for t in range(T) for s in range(S) if d_E[t, s] > 1e-15]
     # M_2[t, s, a] = d^E_t(s) (x_{t,s,a} - pi_E(a|s)) / T: a diagonal map of x
@@ -272,7 +272,6 @@ def offq_solution(mdp: TabularMDP, pi_E, cls: MomentClass | None = None) -> tupl
             D[row, i * A + a] = d_E[t, s] / T
             m0[row] = d_E[t, s] * pi_E[t, s, a] / T
     D = D.tocsr()
-    G = sp.block_diag([sp.csr_matrix(g) for g in G], format="csr")
     Dg, mg = (G @ cls.fold_steps(D, T, S, A)).toarray(), G @ cls.fold_steps(m0, T, S, A)
     x = _min_l1_lp(Dg, mg, len(visited), A).reshape(len(visited), A)
     pi = uniform_policy(mdp)

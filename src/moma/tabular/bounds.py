@@ -80,9 +80,8 @@ def _moment_operator(j: int, mdp: TabularMDP, pi_E: np.ndarray, cls: MomentClass
         blocks = [np.eye(A) - np.outer(pi_E[t, s], np.ones(A)) for t in range(T) for s in range(S)]
         L = sp.block_diag(blocks, format="csr") / T
         m0 = np.zeros(n)
-    G, scale = cls.l1_form(T, S, A)
+    G, scale = cls.l1_operator(T, S, A)
     L, m0 = cls.fold_steps(L, T, S, A), cls.fold_steps(m0, T, S, A)
-    G = sp.block_diag([sp.csr_matrix(g) for g in G], format="csr")
     L, m0 = G @ L, G @ m0
     return sp.csr_matrix(L), np.asarray(m0), scale
 

@@ -181,6 +181,11 @@ class MomentClass(abc.ABC, metaclass=_MomentClassMeta):
         Kinds that are not the image of a box have none (the default raises ConfigError)."""
         raise self._unsupported("an exact LP (l1_form)")
 
+    def l1_operator(self, T: int, S: int, A: int) -> tuple[sp.csr_matrix, float]:
+        """``l1_form`` as one sparse block-diagonal matrix over the folded rows, and c."""
+        G, scale = self.l1_form(T, S, A)
+        return sp.block_diag([sp.csr_matrix(g) for g in G], format="csr"), scale
+
     def box_widths(self, T: int, S: int) -> np.ndarray:
         """(T, S) half-widths b when the class is the box |f_t(s, a)| <= b_t(s) (every action
         alike), which the off-Q search needs; other kinds raise ConfigError."""

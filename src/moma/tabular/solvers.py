@@ -285,7 +285,7 @@ _MAX_HALVINGS = 60  # 2^-60: the step has underflowed long before; accept and go
 
 
 def _dual_backtracking(j, mdp, pi_E, delta, cls, max_iter, alpha, delta_prime) -> SolverResult:
-    """Projected gradient ascent on the regularised dual with an Armijo step (see ``solve_dual``)."""
+    """Projected gradient ascent on the regularised dual, Armijo step (see ``solve_dual``)."""
     T, S, A = mdp.T, mdp.S, mdp.A
 
     def evaluate(x):
