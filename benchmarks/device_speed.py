@@ -37,20 +37,20 @@ def devices_present() -> list[str]:
     return ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 
-def halfcheetah_demos(n_trajs: int = 5, length: int = 1000, seed: int = 0):
+def halfcheetah_demos(n_trajectories: int = 5, length: int = 1000, seed: int = 0):
     from moma.data import Dataset, Trajectory
 
     rng = np.random.default_rng(seed)
     trajs = [Trajectory(obs=rng.standard_normal((length + 1, 26)).astype(np.float32),
                         acts=rng.uniform(-1, 1, (length, 6)).astype(np.float32), truncated=True)
-             for _ in range(n_trajs)]
+             for _ in range(n_trajectories)]
     return Dataset(trajs, env_id="HalfCheetahBulletEnv-v0")
 
 
-def pendulum_demos(n_trajs: int = 4, seed: int = 0):
+def pendulum_demos(n_trajectories: int = 4, seed: int = 0):
     import moma
 
-    return moma.collect_demos(lambda o: np.clip(-2.0 * o[:, :1], -2.0, 2.0), "Pendulum-v1", n_trajs=n_trajs, seed=seed)
+    return moma.collect_demos(lambda o: np.clip(-2.0 * o[:, :1], -2.0, 2.0), "Pendulum-v1", n_trajectories=n_trajectories, seed=seed)
 
 
 def timed(learner, chunk: int, seconds: float, warmup: int) -> float:
@@ -81,7 +81,7 @@ def online_rate(name: str, device: str, seconds: float, demos) -> float:
     import moma
 
     cls = getattr(moma, name)
-    cfg = cls.config_for("Pendulum-v1", total_timesteps=10**9, eval_freq=10**9, learning_starts=256)
+    cfg = cls.config_for("Pendulum-v1", steps=10**9, eval_every=10**9, learning_starts=256)
     learner = cls("Pendulum-v1", demos=demos, config=cfg, seed=0, device=device)
     return timed(learner, 256, seconds, warmup=512)
 

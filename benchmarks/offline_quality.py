@@ -1,7 +1,7 @@
 """Quality runs of the offline learners on the paper's demonstrations, several seeds stacked in
 one process, with policy snapshots for checkpoint-level evaluation.
 
-    python benchmarks/offline_quality.py advil --n-trajs 5 --seeds 0,1,2 --steps 50000 \
+    python benchmarks/offline_quality.py advil --n-trajectories 5 --seeds 0,1,2 --steps 50000 \
         --snapshot-every 5000 --out runs/offline/advil-hc-n5
 
 writes OUT/curve.csv (step, seed, metric, value: the chunk-mean metrics, the policy loss among
@@ -27,7 +27,7 @@ def main() -> None:
     p.add_argument("algorithm", choices=["bc", "advil", "valuedice"])
     p.add_argument("--env", default="HalfCheetahBulletEnv-v0")
     p.add_argument("--demos", default=None, help="default: the paper's demos of --env")
-    p.add_argument("--n-trajs", type=int, default=5)
+    p.add_argument("--n-trajectories", type=int, default=5)
     p.add_argument("--seeds", default="0")
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--snapshot-every", type=int, default=5000)
@@ -48,7 +48,7 @@ def main() -> None:
     cfg = module.Config(**{**overrides, "progress": False})
     seeds = [int(s) for s in args.seeds.split(",")]
     demos = args.demos or str(paper_experts_dir() / args.env / "demos.npz")
-    data = O.load_data(demos, args.env, args.n_trajs, trusted=True, normalize_obs=cfg.normalize_obs,
+    data = O.load_data(demos, args.env, args.n_trajectories, trusted=True, normalize_obs=cfg.normalize_obs,
                        normalize_eps=cfg.normalize_eps)
     learner = module.STACK(cfg, data, seeds)
     args.out.mkdir(parents=True, exist_ok=True)

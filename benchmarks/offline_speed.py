@@ -26,14 +26,14 @@ import torch
 from torch import nn
 
 
-def halfcheetah_like(n_trajs=5, length=1000, seed=0):
+def halfcheetah_like(n_trajectories=5, length=1000, seed=0):
     from moma.algorithms import offline as O
     from moma.data import Dataset, Trajectory
 
     rng = np.random.default_rng(seed)
     trajs = [Trajectory(obs=rng.standard_normal((length, 26)).astype(np.float32),
                         acts=rng.uniform(-1, 1, (length, 6)).astype(np.float32), truncated=True)
-             for _ in range(n_trajs)]
+             for _ in range(n_trajectories)]
     return O.prepare_data(Dataset(trajs, env_id="HalfCheetahBulletEnv-v0"), "HalfCheetahBulletEnv-v0")
 
 

@@ -66,7 +66,7 @@ def main() -> None:
     plain = SAC("MlpPolicy", env, learning_rate=7.3e-4, buffer_size=cfg.buffer_size, learning_starts=0, batch_size=cfg.batch_size,
                 tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                 policy_kwargs=dict(net_arch=list(cfg.hidden)), seed=0, device="cpu", verbose=0)
-    ours = make_offpolicy_learner(args.env, cfg, 0, expert, adril.labels_for(cfg), round_length=cfg.f_update_freq)
+    ours = make_offpolicy_learner(args.env, cfg, 0, expert, adril.labels_for(cfg), round_length=cfg.f_update_every)
     prefill(plain.replay_buffer, args.buffer_rows)
     prefill(ours.replay_buffer, args.buffer_rows)
 
@@ -97,10 +97,10 @@ def main() -> None:
     print(f"  plain SB3 SAC : {1e3 * sac:8.2f} ms per env step (chunks: {', '.join(f'{1e3 * x:.2f}' for x in times['sac'])})")
     print(f"  AdRIL         : {1e3 * ad:8.2f} ms per env step (chunks: {', '.join(f'{1e3 * x:.2f}' for x in times['adril'])})")
     print(f"  ratio         : {ad / sac:8.3f}  (target <= 1.10)")
-    print(f"  one relabel of {buf.n_learner + n_e:,} rows: {1e3 * relabel:.2f} ms = {1e3 * relabel / cfg.f_update_freq:.4f} ms per env step (every {cfg.f_update_freq} steps)")
+    print(f"  one relabel of {buf.n_learner + n_e:,} rows: {1e3 * relabel:.2f} ms = {1e3 * relabel / cfg.f_update_every:.4f} ms per env step (every {cfg.f_update_every} steps)")
     print(f"  sample({cfg.batch_size}): ours {1e3 * sample_ours:.3f} ms, SB3's ReplayBuffer {1e3 * sample_sb3:.3f} ms "
           f"(one sample per gradient step, {cfg.gradient_steps / cfg.train_freq:g} per env step)")
-    overhead = relabel / cfg.f_update_freq + (sample_ours - sample_sb3) * cfg.gradient_steps / cfg.train_freq
+    overhead = relabel / cfg.f_update_every + (sample_ours - sample_sb3) * cfg.gradient_steps / cfg.train_freq
     print(f"  overhead from the micro-timings: {1e3 * overhead:.4f} ms per env step = {100 * overhead / sac:.2f}% of plain SAC's step")
 
 

@@ -83,11 +83,11 @@ OBSERVATIONS = {
 def cases(paths: dict[str, Path]) -> dict[str, dict]:
     """(algorithm, env, data, overrides[, plain steps]) of each run: a few hundred steps or two rounds."""
     offline = {"steps": 600, "log_every": 200, "eval_every": 400, "eval_episodes": 3, "checkpoint_every": 200, "progress": False}
-    sac = {"total_timesteps": 600, "eval_freq": 300, "eval_episodes": 2, "train_freq": 8, "gradient_steps": 8,
+    sac = {"steps": 600, "eval_every": 300, "eval_episodes": 2, "train_freq": 8, "gradient_steps": 8,
            "batch_size": 64, "buffer_size": 10_000}
-    dqn = {"total_timesteps": 600, "eval_freq": 300, "eval_episodes": 2, "buffer_size": 10_000,
+    dqn = {"steps": 600, "eval_every": 300, "eval_episodes": 2, "buffer_size": 10_000,
            "dqn_target_update_interval": 100}
-    adril = {**sac, "f_update_freq": 200, "restart_every": 200}
+    adril = {**sac, "f_update_every": 200, "restart_every": 200}
     interactive = {"rounds": 2, "trajs_per_round": 2, "eval_episodes": 2, "expert": str(paths["expert"])}
     # AdVIL's collapse detector on a curve of 60 points (log_every=10), with a low threshold so
     # that it fires inside the run and the learner stops on the detector's choice.
@@ -102,7 +102,7 @@ def cases(paths: dict[str, Path]) -> dict[str, dict]:
         "advil-collapse": dict(algorithm="advil", env="Pendulum-v1", data=pend, overrides=collapse),
         "valuedice": dict(algorithm="valuedice", env="Pendulum-v1", data=pend, overrides={**offline, "batch_size": 64}),
         "gail": dict(algorithm="gail", env="Pendulum-v1", data=pend,
-                     overrides={"total_timesteps": 1024, "n_envs": 2, "n_steps": 256, "eval_freq": 512, "eval_episodes": 2}),
+                     overrides={"steps": 1024, "n_envs": 2, "n_steps": 256, "eval_every": 512, "eval_episodes": 2}),
         "sqil": dict(algorithm="sqil", env="Pendulum-v1", data=pend, overrides=sac),
         "sqil-discrete": dict(algorithm="sqil", env="CartPole-v1", data=cart, overrides=dqn),
         "adril": dict(algorithm="adril", env="Pendulum-v1", data=pend, overrides=adril),
@@ -112,17 +112,17 @@ def cases(paths: dict[str, Path]) -> dict[str, dict]:
                                overrides={**adril, "kernel": "gaussian", "n_centres": 64}),
         "adril-no-restart": dict(algorithm="adril", env="Pendulum-v1", data=pend, overrides={**adril, "restart_every": None}),
         "adril-discrete": dict(algorithm="adril", env="CartPole-v1", data=cart,
-                               overrides={**dqn, "f_update_freq": 200, "restart_every": 200}),
-        "dagger": dict(algorithm="dagger", env="CartPole-v1", data=None, overrides={**interactive, "steps": 300}),
+                               overrides={**dqn, "f_update_every": 200, "restart_every": 200}),
+        "dagger": dict(algorithm="dagger", env="CartPole-v1", data=None, overrides={**interactive, "updates_per_round": 300}),
         "daequil": dict(algorithm="daequil", env="CartPole-v1", data=None,
-                        overrides={**interactive, "pi_steps": 200, "f_steps": 100}),
+                        overrides={**interactive, "updates_per_round": 200, "f_updates_per_round": 100}),
         # plain learner.learn(n), no moma.train (plain-adril with a callback that keeps its points' metrics)
         "plain-advil": dict(algorithm="advil", env="Pendulum-v1", data=pend, plain=500,
                             overrides={"steps": 500, "log_every": 100, "batch_size": 64, "progress": False}),
         "plain-sqil": dict(algorithm="sqil", env="Pendulum-v1", data=pend, plain=400,
-                           overrides={**sac, "total_timesteps": 400}),
+                           overrides={**sac, "steps": 400}),
         "plain-adril": dict(algorithm="adril", env="Pendulum-v1", data=pend, plain=400, record=True,
-                            overrides={**adril, "total_timesteps": 400}),
+                            overrides={**adril, "steps": 400}),
     }
 
 

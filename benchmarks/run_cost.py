@@ -29,10 +29,10 @@ EPISODE_STEPS, EPISODES = 1000, 10
 
 def evaluations(kind: str, cfg, budget: int) -> int:
     """Evaluations in one run of the paper's figure: offline learners evaluate at the end only
-    (``eval_every=0``), online ones every ``eval_freq`` environment steps and at step 0."""
+    (``eval_every=0``), online ones every ``eval_every`` environment steps and at step 0."""
     every = getattr(cfg, "eval_every", None)
     if every is None:
-        return budget // cfg.eval_freq + 1
+        return budget // cfg.eval_every + 1
     return budget // every + 1 if every else 1
 
 
@@ -42,12 +42,12 @@ def measure(kind: str, env_id: str) -> dict:
     from moma.experiments.figures import _demos, _estimate
     from moma.experiments.spec import RunSpec
 
-    n_trajs = {"bc": 5, "valuedice": 5, "advil": 5}.get(kind, 5 if env_id == HALF_CHEETAH else 20)
+    n_trajectories = {"bc": 5, "valuedice": 5, "advil": 5}.get(kind, 5 if env_id == HALF_CHEETAH else 20)
     Learner = get_learner(kind)
-    demos = moma.load_demos(_demos(env_id), trusted=True).first(n_trajs)
+    demos = moma.load_demos(_demos(env_id), trusted=True).first(n_trajectories)
     overrides = {"steps": 100_000} if kind == "advil" and env_id == ANT else {}  # the figure's Ant budget
     cfg = Learner.config_for(env_id, progress=False, **overrides) if kind in ("bc", "valuedice", "advil") else Learner.config_for(env_id, **overrides)
-    budget = getattr(cfg, "steps", None) or cfg.total_timesteps
+    budget = cfg.steps
     learner = Learner(env_id, demos=demos, config=cfg, seed=0)
     learner.learn(min(100, SLICE[kind] // 10))  # warm-up: building the model, the first batches
     start, t0 = learner.step, time.perf_counter()
@@ -60,7 +60,7 @@ def measure(kind: str, env_id: str) -> dict:
     steps = max(1, int(sum(result.lengths)))
     eval_full_s = eval_s * (EPISODES * EPISODE_STEPS) / steps
     n_evals = evaluations(kind, cfg, budget)
-    spec = RunSpec(kind, env_id, seed=0, data=_demos(env_id), n_trajectories=n_trajs)
+    spec = RunSpec(kind, env_id, seed=0, data=_demos(env_id), n_trajectories=n_trajectories)
     total = budget / rate + n_evals * eval_full_s
     return dict(kind=kind, env=env_id, budget=budget, rate=rate, train_s=budget / rate, n_evals=n_evals,
                 eval_s=eval_full_s, total_s=total, estimate_s=_estimate(spec, "paper"))

@@ -75,13 +75,13 @@ def offline_step(family: str):
     return step
 
 
-def pendulum_demos(n_trajs: int = 5, length: int = 200, seed: int = 0):
+def pendulum_demos(n_trajectories: int = 5, length: int = 200, seed: int = 0):
     import numpy as np
 
     from moma.data import Dataset, Trajectory
 
     rng = np.random.default_rng(seed)
-    theta = rng.uniform(-np.pi, np.pi, (n_trajs, length + 1))
+    theta = rng.uniform(-np.pi, np.pi, (n_trajectories, length + 1))
     trajs = [Trajectory(obs=np.stack([np.cos(t), np.sin(t), rng.uniform(-8, 8, length + 1)], 1).astype(np.float32),
                         acts=rng.uniform(-2, 2, (length, 1)).astype(np.float32), truncated=True) for t in theta]
     return Dataset(trajs, env_id="Pendulum-v1")
@@ -94,7 +94,7 @@ def online_step(family: str):
     cls = moma.SQIL if family == "sqil" else moma.AdRIL
     # restart_every None: AdRIL's per-round restarts take learning_starts random steps without
     # updates, which would make the rate depend on where in a round the measurement falls
-    config = cls.Config(buffer_size=100_000, learning_starts=64, restart_every=None, total_timesteps=10**7)
+    config = cls.Config(buffer_size=100_000, learning_starts=64, restart_every=None, steps=10**7)
     learner = cls("Pendulum-v1", demos=pendulum_demos(), config=config, seed=0)
     learner.learn(128)  # past learning_starts: every later call updates
 
@@ -116,7 +116,7 @@ def dagger_step(family: str):
         obs = np.asarray(obs, dtype=np.float64).reshape(-1, 4)
         return (obs @ np.array([0.5, 1.0, 20.0, 3.0]) > 0).astype(np.int64)
 
-    config = moma.DAgger.Config(rounds=10**6, trajs_per_round=2, steps=500, eval_episodes=1)
+    config = moma.DAgger.Config(rounds=10**6, trajs_per_round=2, updates_per_round=500, eval_episodes=1)
     learner = moma.DAgger("CartPole-v1", expert=expert, config=config, seed=0)
     learner.learn(3)
 

@@ -10,7 +10,7 @@ import moma
 from moma.errors import ConfigError
 
 OFFLINE = dict(steps=200, log_every=100, eval_episodes=2, checkpoint_every=100, progress=False)
-SAC = dict(total_timesteps=300, eval_freq=150, eval_episodes=2, train_freq=8, gradient_steps=4, batch_size=32,
+SAC = dict(steps=300, eval_every=150, eval_episodes=2, train_freq=8, gradient_steps=4, batch_size=32,
            buffer_size=5_000, learning_starts=50)
 
 
@@ -22,18 +22,18 @@ def pendulum_demos():
     env = make_env("Pendulum-v1")
     expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
                             env.observation_space, env.action_space)
-    return moma.collect_demos(expert, "Pendulum-v1", n_trajs=2, seed=0)
+    return moma.collect_demos(expert, "Pendulum-v1", n_trajectories=2, seed=0)
 
 
 CASES = {
     "BC": ("Pendulum-v1", "demos", OFFLINE, 200),
     "ValueDICE": ("Pendulum-v1", "demos", dict(OFFLINE, batch_size=32), 200),
     "AdVIL": ("Pendulum-v1", "demos", dict(OFFLINE, batch_size=32), 200),
-    "GAIL": ("Pendulum-v1", "demos", dict(total_timesteps=256, n_envs=1, n_steps=128, eval_freq=128, eval_episodes=1), 256),
+    "GAIL": ("Pendulum-v1", "demos", dict(steps=256, n_envs=1, n_steps=128, eval_every=128, eval_episodes=1), 256),
     "SQIL": ("Pendulum-v1", "demos", SAC, 300),
-    "AdRIL": ("Pendulum-v1", "demos", dict(SAC, f_update_freq=100, restart_every=100), 300),
+    "AdRIL": ("Pendulum-v1", "demos", dict(SAC, f_update_every=100, restart_every=100), 300),
     "DAgger": ("CartPole-v1", "expert", dict(rounds=2, trajs_per_round=1, steps=50, eval_episodes=1), 2),
-    "DAeQuIL": ("CartPole-v1", "expert", dict(rounds=2, trajs_per_round=1, pi_steps=30, f_steps=20, eval_episodes=1), 2),
+    "DAeQuIL": ("CartPole-v1", "expert", dict(rounds=2, trajs_per_round=1, updates_per_round=30, f_updates_per_round=20, eval_episodes=1), 2),
 }
 
 

@@ -100,11 +100,15 @@ def _usage_error(capsys, argv):
 
 
 @pytest.mark.parametrize("argv, hint", [
-    (["train", "adril", "--env", "Pendulum-v1", "--demos", "d.npz", "--steps", "600"], "--steps: did you mean --total-timesteps?"),
+    (["train", "adril", "--env", "Pendulum-v1", "--demos", "d.npz", "--total-timesteps", "600"], "--total-timesteps: did you mean --steps?"),
     (["train", "bc", "--env", "Pendulum-v1", "--demos", "d.npz", "--learning-rate", "1e-3"], "--learning-rate: did you mean --lr?"),
-    (["train", "advil", "--env", "Pendulum-v1", "--demos", "d.npz", "--learning-rate", "1e-3"], "--learning-rate: did you mean --lr-pi?"),
-    (["train", "sqil", "--env", "Pendulum-v1", "--demos", "d.npz", "--eval-every=100"], "--eval-every: did you mean --eval-freq?"),
-    (["train", "gail", "--env", "Pendulum-v1", "--demos", "d.npz", "--hidden-discrete", "8"], "--hidden-discrete: did you mean --discrete-hidden?"),
+    (["train", "advil", "--env", "Pendulum-v1", "--demos", "d.npz", "--lr-pi", "1e-3"], "--lr-pi: did you mean --lr?"),
+    (["train", "sqil", "--env", "Pendulum-v1", "--demos", "d.npz", "--eval-freq=100"], "--eval-freq: did you mean --eval-every?"),
+    (["train", "gail", "--env", "Pendulum-v1", "--demos", "d.npz", "--discrete-hidden", "8"], "--discrete-hidden: did you mean --hidden-discrete?"),
+    (["train", "gail", "--env", "Pendulum-v1", "--demos", "d.npz", "--disc-learning-rate", "1e-3"], "--disc-learning-rate: did you mean --lr-f?"),
+    (["train", "dagger", "--env", "CartPole-v1", "--steps", "5"], "--steps: did you mean --updates-per-round?"),
+    (["train", "daequil", "--env", "CartPole-v1", "--pi-steps", "5"], "--pi-steps: did you mean --updates-per-round?"),
+    (["train", "bc", "--env", "Pendulum-v1", "--demos", "d.npz", "--loss", "mse"], "--loss: did you mean --bc-loss?"),
     (["train", "bc", "--env", "Pendulum-v1", "--demos", "d.npz", "--n-trajs", "3"], "--n-trajs: did you mean --n-trajectories?"),
     (["train", "bc", "--env", "Pendulum-v1", "--demos", "d.npz", "--batchsize", "3"], "--batchsize: did you mean --batch-size?"),
     (["expert", "train", "CartPole-v1", "--total-timesteps", "5"], "--total-timesteps: did you mean --steps?"),
@@ -194,7 +198,7 @@ def test_demos_inspect_imports_neither_sb3_nor_the_learners(tmp_path):
     from tests.algorithms.test_offline import pendulum_data
 
     path = tmp_path / "d.npz"
-    save_demos(pendulum_data(n_trajs=2).dataset, path)
+    save_demos(pendulum_data(n_trajectories=2).dataset, path)
     setup = f"from moma.cli import main\nassert main(['demos', 'inspect', {str(path)!r}]) == 0"
     assert [m for m in _imported_by(setup) if m != "torch"] == []
 

@@ -81,14 +81,14 @@ def test_optional_fields_take_none_or_their_type():
     assert AdRIL.Config(reward_scale=2).reward_scale == 2.0
     with pytest.raises(ConfigError, match="restart_every: expected an integer, got 'none'"):
         AdRIL.Config(restart_every="none")
-    assert get_learner("daequil").Config(first_round_steps=None).first_round_steps is None
+    assert get_learner("daequil").Config(first_round_updates=None).first_round_updates is None
 
 
 @pytest.mark.parametrize("name, field_name, choices", [
-    ("bc", "loss", ("mse", "gaussian")), ("advil", "squash", ("none", "tanh")), ("valuedice", "init_states", ("all", "first")),
+    ("bc", "bc_loss", ("mse", "gaussian")), ("advil", "squash", ("none", "tanh")), ("valuedice", "init_states", ("all", "first")),
     ("sqil", "sampling", ("standard", "balanced")), ("adril", "sampling", ("standard", "balanced")),
     ("adril", "kernel", ("indicator", "gaussian")), ("adril", "lr_schedule", ("linear", "constant")),
-    ("dagger", "loss", ("auto", "ce", "mse")), ("dagger", "activation", ("relu", "tanh", "elu")),
+    ("dagger", "bc_loss", ("auto", "ce", "mse")), ("dagger", "activation", ("relu", "tanh", "elu")),
     ("daequil", "first_round", ("ftrl", "bc")), ("daequil", "demo_labels", ("actions", "headings")),
 ])
 def test_string_choices_are_declared_once_and_checked(name, field_name, choices):

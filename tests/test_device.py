@@ -35,7 +35,7 @@ def test_other_devices_are_refused_in_one_line(bad, monkeypatch):
 
 @no_cuda
 def test_cuda_without_cuda_is_one_clear_line_for_learners_and_cores(tmp_path):
-    demos = moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajs=2, seed=0)
+    demos = moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajectories=2, seed=0)
     for make in (lambda: moma.BC("CartPole-v1", demos=demos, device="cuda"),
                  lambda: moma.AdVIL("CartPole-v1", demos=demos, device="cuda"),
                  lambda: moma.SQIL("CartPole-v1", demos=demos, device="cuda"),
@@ -65,7 +65,7 @@ def test_cuda_without_cuda_is_one_clear_line_for_experts(tmp_path, capsys):
 
 def test_learners_on_auto_and_cpu_make_the_same_updates_here():
     """On this machine's device "auto" is whatever torch finds; on the CPU it changes nothing."""
-    demos = moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajs=2, seed=0)
+    demos = moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajectories=2, seed=0)
     cfg = moma.BC.Config(steps=30, log_every=10, progress=False)
     a = moma.BC("CartPole-v1", demos=demos, config=cfg, seed=0).learn(30)
     b = moma.BC("CartPole-v1", demos=demos, config=cfg, seed=0, device="cpu").learn(30)
@@ -109,7 +109,7 @@ def test_moma_train_with_cuda_without_cuda_is_one_line_before_any_work(tmp_path,
     from moma.cli import main
 
     demos = tmp_path / "demos.npz"
-    moma.save_demos(moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajs=2, seed=0), demos)
+    moma.save_demos(moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajectories=2, seed=0), demos)
     code = main(["train", "bc", "--env", "CartPole-v1", "--demos", str(demos), "--out", str(tmp_path / "runs"),
                  "--device", "cuda", "--steps", "10"])
     err = capsys.readouterr().err
@@ -130,7 +130,7 @@ def test_moma_train_passes_its_device_to_the_learner(tmp_path, monkeypatch):
 
     monkeypatch.setattr(trainers, "build_learner", spy)
     demos = tmp_path / "demos.npz"
-    moma.save_demos(moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajs=2, seed=0), demos)
+    moma.save_demos(moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", n_trajectories=2, seed=0), demos)
     assert main(["train", "bc", "--env", "CartPole-v1", "--demos", str(demos), "--out", str(tmp_path / "runs"),
                  "--device", "auto", "--steps", "10", "--eval-episodes", "1"]) == 0
     assert seen and str(seen[0]) == ("cuda" if torch.cuda.is_available() else "cpu")

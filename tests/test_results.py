@@ -33,7 +33,7 @@ def bc_run(tmp_path_factory):
     env = make_env("Pendulum-v1")
     expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
                             env.observation_space, env.action_space)
-    demos = moma.collect_demos(expert, "Pendulum-v1", n_trajs=3, seed=0)
+    demos = moma.collect_demos(expert, "Pendulum-v1", n_trajectories=3, seed=0)
     learner = moma.BC("Pendulum-v1", demos=demos, config=moma.BC.Config(steps=40, hidden=(8, 8), eval_episodes=2, log_every=10),
                       seed=4)
     run_dir = tmp_path_factory.mktemp("bc") / "run"

@@ -25,10 +25,10 @@ from moma.logging import MetricsLogger, read_jsonl, read_metrics
 FAMILIES = {
     "bc": ["bc", "--env", "Pendulum-v1", "--demos", "{demos}", "--steps", "400", "--log-every", "50",
            "--checkpoint-every", "100", "--eval-episodes", "1", "--hidden", "16,16"],
-    "sqil": ["sqil", "--env", "Pendulum-v1", "--demos", "{demos}", "--n-trajectories", "2", "--total-timesteps", "400", "--eval-freq", "100",
+    "sqil": ["sqil", "--env", "Pendulum-v1", "--demos", "{demos}", "--n-trajectories", "2", "--steps", "400", "--eval-every", "100",
              "--learning-starts", "50", "--gradient-steps", "2", "--train-freq", "8", "--batch-size", "32",
              "--hidden", "16,16", "--eval-episodes", "1"],
-    "dagger": ["dagger", "--env", "CartPole-v1", "--expert", "{expert}", "--rounds", "3", "--steps", "50",
+    "dagger": ["dagger", "--env", "CartPole-v1", "--expert", "{expert}", "--rounds", "3", "--updates-per-round", "50",
                "--trajs-per-round", "1", "--eval-episodes", "1"],
 }
 
@@ -44,7 +44,7 @@ def pendulum_demos(tmp_path_factory) -> Path:
     expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
                             env.observation_space, env.action_space)
     path = tmp_path_factory.mktemp("demos") / "pendulum.npz"
-    save_demos(moma.collect_demos(expert, "Pendulum-v1", n_trajs=2, seed=0), path)
+    save_demos(moma.collect_demos(expert, "Pendulum-v1", n_trajectories=2, seed=0), path)
     return path
 
 

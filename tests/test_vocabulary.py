@@ -31,7 +31,6 @@ def test_every_field_of_every_config_is_in_the_table():
     assert not unknown, f"add these to moma.config.VOCABULARY: {unknown}"
 
 
-@pytest.mark.xfail(strict=True, reason="renames pending")
 def test_no_config_uses_a_replaced_name():
     old = sorted(f"{learner}.{name} -> {renamed(name, learner)}" for learner, names in fields_by_learner().items()
                  for name in names if renamed(name, learner) is not None)

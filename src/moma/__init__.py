@@ -6,7 +6,7 @@ exact tabular toolkit for the paper's theory. The library's face::
     import moma
 
     expert = moma.train_expert("CartPole-v1", "experts/cartpole")          # PPO, RL Zoo settings
-    demos = moma.collect_demos(expert, "CartPole-v1", n_trajs=10, seed=0)
+    demos = moma.collect_demos(expert, "CartPole-v1", n_trajectories=10, seed=0)
     learner = moma.BC("CartPole-v1", demos=demos, config=moma.BC.Config(steps=2_000), seed=0)
     learner.learn(2_000)
     print(moma.evaluate(learner.policy, "CartPole-v1"))

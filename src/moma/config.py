@@ -233,7 +233,10 @@ def replace_checked(config: Any, overrides: Mapping[str, Any] | None, where: str
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(overrides) - names)
     if unknown:
-        raise ConfigError(f"{where}: {cls.__module__.rsplit('.', 1)[-1]}'s Config has no field {', '.join(unknown)}")
+        owner = owner_name(cls)
+        hints = [f"{old} is now {new}" for old in unknown if (new := renamed(old, owner)) in names]
+        raise ConfigError(f"{where}: {cls.__module__.rsplit('.', 1)[-1]}'s Config has no field {', '.join(unknown)}"
+                          + (f" ({'; '.join(hints)})" if hints else ""))
     if getattr(cls, "_moma_checked", False):
         return dataclasses.replace(config, **overrides)  # it checks itself, with the learner's name
     hints = _hints(cls)
@@ -244,10 +247,12 @@ def replace_checked(config: Any, overrides: Mapping[str, Any] | None, where: str
 
 
 def config_from_json(cls: type, values: Mapping[str, Any], where: str = "config") -> Any:
-    """A ``cls`` from a saved config (JSON): fields it lacks take their defaults."""
+    """A ``cls`` from a saved config (JSON): fields it lacks take their defaults; a field saved
+    under a name ``VOCABULARY`` replaced is read under its new name (``saved_under_new_names``)."""
     if not isinstance(values, Mapping):
         raise ConfigError(f"{where}: expected an object of config fields, got {type(values).__name__}")
-    return replace_checked(cls(), dict(values), where=where)
+    names = {f.name for f in dataclasses.fields(cls)}
+    return replace_checked(cls(), saved_under_new_names(values, names, owner_name(cls)), where=where)
 
 
 def require(config: Any, name: str, ok: bool, field_name: str, expected: str) -> None:
@@ -379,6 +384,37 @@ def renamed(name: str, owner: str | None = None) -> str | None:
         if name in term.replaces or (owner is not None and f"{owner}.{name}" in term.replaces):
             return new
     return None
+
+
+def saved_under_new_names(values: Mapping[str, Any], names: Any, owner: str | None = None) -> dict[str, Any]:
+    """``values`` (a config saved by an earlier moma) with each replaced name that is not one of
+    ``names`` (the current fields) under the name that replaced it, when that one is a current
+    field the saved config does not also hold. Saved files only: code and command lines that use a
+    replaced name are refused, with the new name (``replace_checked``, ``moma train``)."""
+    names = set(names)
+    out = dict(values)
+    for old in list(values):
+        new = renamed(old, owner) if old not in names else None
+        if new is not None and new in names and new not in values:
+            out[new] = out.pop(old)
+    return out
+
+
+def refuse_renamed(**replaced: str):
+    """A decorator: the function refuses each keyword of ``replaced`` (old name -> new name) with a
+    one-line ``ConfigError`` naming the new one (moma renames rather than aliases before 1.0)."""
+
+    def wrap(fn):
+        @functools.wraps(fn)
+        def call(*args, **kwargs):
+            old = sorted(set(kwargs) & set(replaced))
+            if old:
+                raise ConfigError(f"{fn.__name__}: " + "; ".join(f"{o}= is now {replaced[o]}=" for o in old))
+            return fn(*args, **kwargs)
+
+        return call
+
+    return wrap
 
 
 def related_names(name: str, owner: str | None = None) -> list[str]:

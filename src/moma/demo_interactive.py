@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-QUICK = {"dagger": {"rounds": 5, "steps": 1_500, "trajs_per_round": 5},
-         "daequil": {"rounds": 5, "pi_steps": 600, "f_steps": 300, "trajs_per_round": 5, "first_round_steps": 1_500}}
+QUICK = {"dagger": {"rounds": 5, "updates_per_round": 1_500, "trajs_per_round": 5},
+         "daequil": {"rounds": 5, "updates_per_round": 600, "f_updates_per_round": 300, "trajs_per_round": 5, "first_round_updates": 1_500}}
 FULL = {"dagger": {"rounds": 10}, "daequil": {"rounds": 10}}
 
 

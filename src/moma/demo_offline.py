@@ -30,7 +30,7 @@ def section(ctx) -> str:
     configs = {
         "BC": (bc, bc.Config(steps=1500 if ctx.quick else 5000, progress=False)),
         # AdVIL's Table 11 settings, with fewer steps and a faster policy for a one-minute demo
-        "AdVIL": (advil, advil.Config(steps=600 if ctx.quick else 4000, batch_size=128 if ctx.quick else 256, lr_pi=1e-3, progress=False)),
+        "AdVIL": (advil, advil.Config(steps=600 if ctx.quick else 4000, batch_size=128 if ctx.quick else 256, lr=1e-3, progress=False)),
     }
     results: dict[str, dict[int, list[float]]] = {name: {} for name in configs}
     seconds: dict[str, float] = {name: 0.0 for name in configs}

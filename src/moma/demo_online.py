@@ -15,9 +15,9 @@ import numpy as np
 
 # Quick settings (named in the report): DQN learns CartPole in a few thousand steps with a
 # frequent target update and a larger learning rate than SB3's defaults.
-QUICK = dict(total_timesteps=4_000, eval_freq=1_000, eval_episodes=5, dqn_learning_rate=1e-3, dqn_target_update_interval=250,
+QUICK = dict(steps=4_000, eval_every=1_000, eval_episodes=5, dqn_lr=1e-3, dqn_target_update_interval=250,
              dqn_train_freq=1, dqn_batch_size=64, dqn_learning_starts=200, buffer_size=20_000)
-FULL = dict(QUICK, total_timesteps=20_000, eval_freq=2_000, eval_episodes=10)
+FULL = dict(QUICK, steps=20_000, eval_every=2_000, eval_episodes=10)
 
 
 def section(ctx) -> str:
@@ -36,7 +36,7 @@ def section(ctx) -> str:
     store = Store(ctx.out / "online-runs")
     curves, times, notes = {}, {}, {}
     # AdRIL in rounds of 1000 steps with one learning-rate decay, the loop this quick task was tuned with
-    for algo, extra in (("adril", {"f_update_freq": 1_000, "restart_every": None}), ("sqil", {})):
+    for algo, extra in (("adril", {"f_update_every": 1_000, "restart_every": None}), ("sqil", {})):
         spec = RunSpec(algo, ctx.env_id, seed=ctx.seed, data=str(ctx.demos_path), n_trajectories=5, overrides={**overrides, **extra})
         t0 = time.time()
         outcome = execute_job(make_job(spec, store, num_threads=1, capture=True))
@@ -70,8 +70,8 @@ def section(ctx) -> str:
     steps = sorted({e["step"] for evals in curves.values() for e in evals})
     lines = [
         f"AdRIL and SQIL (soft Q-learning: SB3's DQN with a Boltzmann policy) on {ctx.env_id} with 5 of the demo's "
-        f"demonstrations, {overrides['total_timesteps']:,} environment steps each, evaluated every "
-        f"{overrides['eval_freq']:,} steps on {overrides['eval_episodes']} episodes. **This is a short run**: the paper's "
+        f"demonstrations, {overrides['steps']:,} environment steps each, evaluated every "
+        f"{overrides['eval_every']:,} steps on {overrides['eval_episodes']} episodes. **This is a short run**: the paper's "
         f"online learners train for 500k steps; to show learning in a minute the demo uses quicker DQN settings "
         f"({', '.join(f'{k}={v}' for k, v in overrides.items() if k.startswith('dqn_'))}) and AdRIL rounds of 1000 steps.",
         "",

@@ -16,16 +16,16 @@ from .test_online import TINY, check_resume_is_exact, pendulum_demos, run_algori
 
 def test_defaults_are_table_10():
     cfg = adril.Config()
-    assert (cfg.gamma, cfg.tau, cfg.train_freq, cfg.gradient_steps, cfg.learning_rate) == (0.98, 0.02, 64, 64, 7.3e-4)
-    assert cfg.f_update_freq == 1250 and cfg.sampling == "standard" and cfg.lr_schedule == "linear"
-    assert cfg.restart_every == cfg.f_update_freq  # the authors' learn() call per round
-    assert cfg.hidden == (256, 256) and cfg.eval_freq == 25_000 and cfg.eval_episodes == 10
+    assert (cfg.gamma, cfg.tau, cfg.train_freq, cfg.gradient_steps, cfg.lr) == (0.98, 0.02, 64, 64, 7.3e-4)
+    assert cfg.f_update_every == 1250 and cfg.sampling == "standard" and cfg.lr_schedule == "linear"
+    assert cfg.restart_every == cfg.f_update_every  # the authors' learn() call per round
+    assert cfg.hidden == (256, 256) and cfg.eval_every == 25_000 and cfg.eval_episodes == 10
 
 
 def test_train_run_end_to_end(pendulum_demos, tmp_path):
     from moma.policies import load_policy
 
-    spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides={**TINY, "f_update_freq": 100})
+    spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides={**TINY, "f_update_every": 100})
     out = run_algorithm(adril, spec, tmp_path)
     assert out["env_steps"] >= 400 and np.isfinite(out["final_return"])
     evals = [json.loads(line) for line in (tmp_path / "evals.jsonl").read_text().splitlines()]
@@ -40,7 +40,7 @@ def test_train_run_end_to_end(pendulum_demos, tmp_path):
 
 
 def test_resume_gives_the_same_updates(pendulum_demos, tmp_path):
-    spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides={**TINY, "f_update_freq": 100})
+    spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides={**TINY, "f_update_every": 100})
     check_resume_is_exact(adril, spec, tmp_path)
 
 
@@ -58,8 +58,8 @@ def test_unknown_field_and_missing_demos_are_clear(pendulum_demos, tmp_path):
 def test_cli(pendulum_demos, tmp_path):
     from moma.cli import main
 
-    rc = main(["train", "adril", "--env", "Pendulum-v1", "--demos", str(pendulum_demos), "--n-trajectories", "2", "--total-timesteps", "200",
-               "--eval-freq", "100", "--eval-episodes", "1", "--out", str(tmp_path), "--hidden", "16,16",
+    rc = main(["train", "adril", "--env", "Pendulum-v1", "--demos", str(pendulum_demos), "--n-trajectories", "2", "--steps", "200",
+               "--eval-every", "100", "--eval-episodes", "1", "--out", str(tmp_path), "--hidden", "16,16",
                "--learning-starts", "50", "--gradient-steps", "2", "--sampling", "balanced"])
     assert rc == 0
     (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir() and p.name.startswith("adril")]
@@ -96,7 +96,7 @@ def test_restarts_warm_up_again_as_repeated_learn_calls_do(pendulum_demos, tmp_p
 
     for restart_every, n_updates, starts in [(None, 44, 50), (100, 18, 450)]:
         spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2,
-                       overrides={**TINY, "f_update_freq": 100, "restart_every": restart_every})
+                       overrides={**TINY, "f_update_every": 100, "restart_every": restart_every})
         ctx = make_ctx(spec, tmp_path / str(restart_every))
         learner = build_learner(spec, ctx)
         model = learner.model
@@ -110,7 +110,7 @@ def test_restarts_warm_up_again_as_repeated_learn_calls_do(pendulum_demos, tmp_p
 
 def test_resume_with_restarts_gives_the_same_updates(pendulum_demos, tmp_path):
     spec = RunSpec("adril", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2,
-                   overrides={**TINY, "f_update_freq": 100, "restart_every": 100})
+                   overrides={**TINY, "f_update_every": 100, "restart_every": 100})
     check_resume_is_exact(adril, spec, tmp_path)
 
 
@@ -119,12 +119,12 @@ def test_restarting_schedule_follows_env_steps_when_learn_is_called_in_pieces(pe
     import moma
     from moma.data import load_demos
 
-    cfg = adril.Config(**{**TINY, "total_timesteps": 500_000, "f_update_freq": 100, "restart_every": 100})
+    cfg = adril.Config(**{**TINY, "steps": 500_000, "f_update_every": 100, "restart_every": 100})
     learner = moma.AdRIL("Pendulum-v1", demos=load_demos(pendulum_demos).first(2), config=cfg, seed=0)
     for _ in range(3):
         learner.learn(64)
         t = learner.step
-        expected = cfg.learning_rate * (1 - (t % 100) / 100)
+        expected = cfg.lr * (1 - (t % 100) / 100)
         assert learner.model.lr_schedule(learner.model._current_progress_remaining) == pytest.approx(expected)
 
 

@@ -88,8 +88,8 @@ def test_state_weighting_by_hand():
 
 
 def test_a_cloned_first_round_has_no_discriminator():
-    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=2, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1,
-                             first_round="bc", first_round_steps=7, round_weighting="states")
+    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=2, updates_per_round=10, f_updates_per_round=10, trajs_per_round=1, eval_episodes=1,
+                             first_round="bc", first_round_updates=7, round_weighting="states")
     result = run_rounds(daequil.DAeQuIL, FOREST, cfg, seed=0, progress=False, log=None)
     assert sorted(result.trainer.discriminators) == [1]  # round 0 cloned the expert, round 1 has its f
     assert result.aggregate.round_ids == [0, 1]
@@ -119,7 +119,7 @@ def test_the_best_response_increases_its_objective():
     obs = rng.standard_normal((512, 4)).astype(np.float32)
     data = _round(obs, (obs[:, 2] > 0).astype(np.int64), 0)
     data = dataclasses.replace(data, expert_actions=(obs[:, 2] > 0).astype(np.int64))
-    learner = daequil.DAeQuILCore(daequil.DAeQuIL.config_for("CartPole-v1", f_steps=200), "CartPole-v1", data, seed=0)
+    learner = daequil.DAeQuILCore(daequil.DAeQuIL.config_for("CartPole-v1", f_updates_per_round=200), "CartPole-v1", data, seed=0)
     obs_t, m_obs, expert_m = learner.round_moments(data)
     from moma.algorithms.interactive import action_representation
 
@@ -136,12 +136,12 @@ def test_the_best_response_increases_its_objective():
 
 def test_every_round_keeps_its_discriminator_and_the_cap_drops_both():
     # round 0 with its own f (the forest preset clones round 0 instead: see the cloned-round test)
-    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=3, pi_steps=10, f_steps=10, trajs_per_round=1, eval_episodes=1, first_round="ftrl")
+    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=3, updates_per_round=10, f_updates_per_round=10, trajs_per_round=1, eval_episodes=1, first_round="ftrl")
     result = run_rounds(daequil.DAeQuIL, FOREST, cfg, seed=0, progress=False, log=None)
     assert result.aggregate.round_ids == [0, 1, 2]
     assert sorted(result.trainer.discriminators) == [0, 1, 2]
     assert len({id(f) for f in result.trainer.discriminators.values()}) == 3
-    small = daequil.DAeQuIL.config_for(FOREST, rounds=3, pi_steps=5, f_steps=5, trajs_per_round=2, eval_episodes=1,
+    small = daequil.DAeQuIL.config_for(FOREST, rounds=3, updates_per_round=5, f_updates_per_round=5, trajs_per_round=2, eval_episodes=1,
                                max_samples=len(result.aggregate.rounds[0]) + 1, first_round="ftrl")
     capped = run_rounds(daequil.DAeQuIL, FOREST, small, seed=0, progress=False, log=None)
     assert capped.aggregate.round_ids[0] == 0 and 1 not in capped.aggregate.round_ids
@@ -149,8 +149,8 @@ def test_every_round_keeps_its_discriminator_and_the_cap_drops_both():
 
 
 def test_same_seed_same_numbers():
-    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=2, pi_steps=15, f_steps=15, trajs_per_round=1, eval_episodes=1,
-                             first_round_steps=15)
+    cfg = daequil.DAeQuIL.config_for(FOREST, rounds=2, updates_per_round=15, f_updates_per_round=15, trajs_per_round=1, eval_episodes=1,
+                             first_round_updates=15)
     a = run_rounds(daequil.DAeQuIL, FOREST, cfg, seed=2, progress=False, log=None)
     b = run_rounds(daequil.DAeQuIL, FOREST, cfg, seed=2, progress=False, log=None)
     assert [e["mean"] for e in a.evals] == [e["mean"] for e in b.evals]
@@ -163,13 +163,13 @@ def test_same_seed_same_numbers():
 
 def test_presets_and_config_errors():
     cfg = daequil.DAeQuIL.config_for(FOREST)
-    assert (cfg.pi_steps, cfg.bc_scale, tuple(cfg.f_hidden)) == (2_000, 5e-2, (32, 32))  # Table 14, Appendix D
-    assert (cfg.bc_loss, cfg.round_weighting, cfg.first_round, cfg.first_round_steps) == (
+    assert (cfg.updates_per_round, cfg.bc_weight, tuple(cfg.f_hidden)) == (2_000, 5e-2, (32, 32))  # Table 14, Appendix D
+    assert (cfg.bc_loss, cfg.round_weighting, cfg.first_round, cfg.first_round_updates) == (
         "mse-pairwise", "states", "bc", 5_000)  # as the authors' forest code
     assert (lander_defaults := daequil.DAeQuIL.config_for("moma/LunarLanderTruncated-v3")).round_weighting == "rounds"
     assert (lander_defaults.first_round, lander_defaults.bc_loss) == ("ftrl", "auto")
     lander = daequil.DAeQuIL.config_for("moma/LunarLanderTruncated-v3")
-    assert (lander.pi_steps, lander.f_steps, lander.gp_weight, lander.bc_scale) == (3_000, 1_000, 5.0, 1.0)  # Table 12
+    assert (lander.updates_per_round, lander.f_updates_per_round, lander.gp_weight, lander.bc_weight) == (3_000, 1_000, 5.0, 1.0)  # Table 12
     with pytest.raises(ConfigError, match="forest_crash must be"):
         daequil.Config(forest_crash="maybe")
     with pytest.raises(ConfigError, match="forest_units must be"):

@@ -66,18 +66,18 @@ def test_cross_entropy_on_discrete_actions_by_hand():
 
 
 def test_presets_and_config_errors():
-    assert dagger.DAgger.config_for(FOREST).steps == 5_000  # Table 15
-    assert dagger.DAgger.config_for("moma/LunarLanderTruncated-v3").steps == 10_000  # Table 13
+    assert dagger.DAgger.config_for(FOREST).updates_per_round == 5_000  # Table 15
+    assert dagger.DAgger.config_for("moma/LunarLanderTruncated-v3").updates_per_round == 10_000  # Table 13
     with pytest.raises(ConfigError, match="beta must be in"):
         dagger.Config(beta=2.0)
     with pytest.raises(ConfigError, match="loss must be"):
-        dagger.Config(loss="hinge")
+        dagger.Config(bc_loss="hinge")
     with pytest.raises(ConfigError, match="does not fit"):
-        dagger.DAggerCore(dagger.DAgger.config_for(FOREST, loss="ce"), FOREST, _round([[50.0, 0.0, 1.0, 0.0]], [[1.0]]))
+        dagger.DAggerCore(dagger.DAgger.config_for(FOREST, bc_loss="ce"), FOREST, _round([[50.0, 0.0, 1.0, 0.0]], [[1.0]]))
 
 
 def test_same_seed_same_numbers_other_seed_other_numbers():
-    cfg = dagger.DAgger.config_for(FOREST, rounds=2, steps=50, trajs_per_round=1, eval_episodes=1)
+    cfg = dagger.DAgger.config_for(FOREST, rounds=2, updates_per_round=50, trajs_per_round=1, eval_episodes=1)
     a = run_rounds(dagger.DAgger, FOREST, cfg, seed=4, progress=False, log=None)
     b = run_rounds(dagger.DAgger, FOREST, cfg, seed=4, progress=False, log=None)
     c = run_rounds(dagger.DAgger, FOREST, cfg, seed=5, progress=False, log=None)
@@ -96,7 +96,7 @@ def test_dagger_reaches_the_expert_on_cartpole():
     from .test_interactive import cartpole_expert
 
     expert_j = evaluate(cartpole_expert, "CartPole-v1", n_episodes=10).mean
-    cfg = dagger.DAgger.config_for("CartPole-v1", rounds=4, steps=2_000, trajs_per_round=5)
+    cfg = dagger.DAgger.config_for("CartPole-v1", rounds=4, updates_per_round=2_000, trajs_per_round=5)
     result = run_rounds(dagger.DAgger, "CartPole-v1", cfg, seed=0, expert=cartpole_expert, progress=False, log=None)
     assert expert_j == 500.0
     assert result.evals[-1]["mean"] >= 0.95 * expert_j, [e["mean"] for e in result.evals]

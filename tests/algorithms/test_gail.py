@@ -12,18 +12,18 @@ from moma.experiments import RunSpec
 
 from .test_online import check_resume_is_exact, pendulum_demos, run_algorithm  # noqa: F401
 
-TINY = dict(total_timesteps=256, eval_freq=128, eval_episodes=1, n_steps=32, n_envs=2, batch_size=32, n_epochs=1,
-            hidden=[16, 16], disc_hidden=[16, 16], disc_updates_per_round=4)
+TINY = dict(steps=256, eval_every=128, eval_episodes=1, n_steps=32, n_envs=2, batch_size=32, n_epochs=1,
+            hidden=[16, 16], f_hidden=[16, 16], f_updates_per_round=4)
 
 
 def test_defaults_are_table_8():
     cfg = gail.Config()
-    assert cfg.n_steps == 1024 and cfg.expert_batch_size == 32 and cfg.disc_hidden == (256, 256)
+    assert cfg.n_steps == 1024 and cfg.expert_batch_size == 32 and cfg.f_hidden == (256, 256)
 
 
 def test_wrapper_rewards_are_minus_log_one_minus_d(pendulum_demos):
     spec = RunSpec("gail", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides=TINY)
-    model, state = build(gail, spec, gail.Config(**{**TINY, "hidden": (16, 16), "disc_hidden": (16, 16)}))
+    model, state = build(gail, spec, gail.Config(**{**TINY, "hidden": (16, 16), "f_hidden": (16, 16)}))
     venv = state.wrapper
     obs = venv.reset()
     acts = np.zeros((2, 1), np.float32)
@@ -36,7 +36,7 @@ def test_wrapper_rewards_are_minus_log_one_minus_d(pendulum_demos):
 
 def test_discriminator_learns_to_tell_expert_from_generator(pendulum_demos):
     spec = RunSpec("gail", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides=TINY)
-    cfg = gail.Config(**{**TINY, "hidden": (16, 16), "disc_hidden": (32, 32), "disc_updates_per_round": 100})
+    cfg = gail.Config(**{**TINY, "hidden": (16, 16), "f_hidden": (32, 32), "f_updates_per_round": 100})
     model, state = build(gail, spec, cfg)
     venv = state.wrapper
     venv.reset()
@@ -53,7 +53,7 @@ def test_discriminator_learns_to_tell_expert_from_generator(pendulum_demos):
 
 
 def test_train_run_and_resume(pendulum_demos, tmp_path):
-    spec = RunSpec("gail", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides={**TINY, "total_timesteps": 400, "eval_freq": 200})
+    spec = RunSpec("gail", "Pendulum-v1", data=str(pendulum_demos), n_trajectories=2, overrides={**TINY, "steps": 400, "eval_every": 200})
     check_resume_is_exact(gail, spec, tmp_path)
 
 

@@ -114,7 +114,7 @@ def test_rounds_resume_from_a_checkpoint_exactly(tmp_path):
     """Stopping after round 1 and resuming gives the numbers of an uninterrupted run."""
     from moma.experiments import InProcessExecutor, RunSpec, run_sweep
 
-    over = {"rounds": 3, "steps": 60, "eval_episodes": 1, "trajs_per_round": 1}
+    over = {"rounds": 3, "updates_per_round": 60, "eval_episodes": 1, "trajs_per_round": 1}
     full = run_rounds(dagger.DAgger, FOREST, dagger.DAgger.config_for(FOREST, **over), seed=3, progress=False, log=None)
 
     class Stop(Exception):
@@ -151,12 +151,12 @@ def test_rounds_resume_from_a_checkpoint_exactly(tmp_path):
 def test_cli_trains_and_reports(tmp_path, capsys):
     from moma.cli import main
 
-    assert main(["train", "dagger", "--env", FOREST, "--rounds", "2", "--steps", "100", "--trajs-per-round", "2",
+    assert main(["train", "dagger", "--env", FOREST, "--rounds", "2", "--updates-per-round", "100", "--trajs-per-round", "2",
                  "--eval-episodes", "1", "--seed", "1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "rounds" in out and "policy.zip" in out
     assert list(tmp_path.glob("runs/*/policy.zip"))
-    assert main(["train", "daequil", "--env", FOREST, "--rounds", "1", "--pi-steps", "10", "--f-steps", "10",
+    assert main(["train", "daequil", "--env", FOREST, "--rounds", "1", "--updates-per-round", "10", "--f-updates-per-round", "10",
                  "--forest-crash", "nope", "--trajs-per-round", "1", "--eval-episodes", "1", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert "forest_crash" in err and len(err.strip().splitlines()) == 2  # the error and the --debug hint
@@ -168,9 +168,9 @@ def test_forest_figure_runs_through_the_runner_report_and_figure4(tmp_path):
     from moma.experiments.forest_figures import forest_figure_from_store
     from moma.experiments import InProcessExecutor, RunSpec, build_report, get_figure, run_sweep
 
-    tiny = {"dagger": {"rounds": 2, "steps": 30, "trajs_per_round": 1, "eval_episodes": 1},
-            "daequil": {"rounds": 2, "pi_steps": 10, "f_steps": 10, "trajs_per_round": 1, "eval_episodes": 1,
-                        "first_round_steps": 10}}
+    tiny = {"dagger": {"rounds": 2, "updates_per_round": 30, "trajs_per_round": 1, "eval_episodes": 1},
+            "daequil": {"rounds": 2, "updates_per_round": 10, "f_updates_per_round": 10, "trajs_per_round": 1, "eval_episodes": 1,
+                        "first_round_updates": 10}}
     specs = [RunSpec(s.algorithm, s.env, seed=s.seed, overrides=tiny[s.algorithm])
              for s in get_figure("forest").runs("quick") if s.seed == 0]
     summary = run_sweep(specs, tmp_path, InProcessExecutor(threads_per_run=1), figure=get_figure("forest"),

@@ -14,11 +14,11 @@ from moma.algorithms import offline as O
 from moma.data import Dataset, Trajectory
 
 
-def pendulum_data(n_trajs: int = 3, length: int = 40, seed: int = 0, terminated_first: bool = False) -> O.OfflineData:
+def pendulum_data(n_trajectories: int = 3, length: int = 40, seed: int = 0, terminated_first: bool = False) -> O.OfflineData:
     """Pendulum-shaped (obs 3, action 1 in [-2, 2]) trajectories with a fixed linear expert."""
     rng = np.random.default_rng(seed)
     trajs = []
-    for i in range(n_trajs):
+    for i in range(n_trajectories):
         obs = rng.uniform(-1, 1, size=(length + 1, 3)).astype(np.float32)
         acts = np.clip(obs[:-1] @ np.array([[1.5], [-1.0], [0.5]], np.float32), -2, 2).astype(np.float32)
         term = terminated_first and i == 0
@@ -26,10 +26,10 @@ def pendulum_data(n_trajs: int = 3, length: int = 40, seed: int = 0, terminated_
     return O.prepare_data(Dataset(trajs, env_id="Pendulum-v1"), "Pendulum-v1")
 
 
-def cartpole_data(n_trajs: int = 3, length: int = 30, seed: int = 0) -> O.OfflineData:
+def cartpole_data(n_trajectories: int = 3, length: int = 30, seed: int = 0) -> O.OfflineData:
     rng = np.random.default_rng(seed)
     trajs = []
-    for _ in range(n_trajs):
+    for _ in range(n_trajectories):
         obs = rng.uniform(-0.2, 0.2, size=(length + 1, 4)).astype(np.float32)
         acts = (obs[:-1, 2] + 0.5 * obs[:-1, 3] > 0).astype(np.int64)
         trajs.append(Trajectory(obs=obs, acts=acts, terminated=True, truncated=False))
@@ -144,26 +144,26 @@ def _metric_curve(module, cfg, data, key, steps=200):
 
 def test_advil_critic_improves_its_objective_with_the_policy_frozen():
     data = pendulum_data()
-    curve = _metric_curve(advil, small(advil, steps=200, lr_pi=0.0, lr_f=1e-3), data, "gap")
+    curve = _metric_curve(advil, small(advil, steps=200, lr=0.0, lr_f=1e-3), data, "gap")
     assert curve[-1] > curve[0] + 0.05  # f maximises the gap
 
 
 def test_advil_policy_improves_its_objective_with_the_critic_frozen():
     data = pendulum_data()
-    curve = _metric_curve(advil, small(advil, steps=200, lr_f=0.0, lr_pi=1e-3), data, "pi_loss")
+    curve = _metric_curve(advil, small(advil, steps=200, lr_f=0.0, lr=1e-3), data, "pi_loss")
     assert curve[-1] < curve[0] - 0.01  # pi minimises gap + regularisers
 
 
 def test_valuedice_players_improve_their_objectives_with_the_other_frozen():
     data = pendulum_data()
-    nu_curve = _metric_curve(valuedice, small(valuedice, steps=200, lr_pi=0.0, lr_nu=1e-3, gp_weight=0.0), data, "objective")
+    nu_curve = _metric_curve(valuedice, small(valuedice, steps=200, lr=0.0, lr_nu=1e-3, gp_weight=0.0), data, "objective")
     assert nu_curve[-1] < nu_curve[0] - 0.01  # nu minimises J
-    pi_curve = _metric_curve(valuedice, small(valuedice, steps=200, lr_nu=0.0, lr_pi=1e-3), data, "objective")
+    pi_curve = _metric_curve(valuedice, small(valuedice, steps=200, lr_nu=0.0, lr=1e-3), data, "objective")
     assert pi_curve[-1] > pi_curve[0]  # pi maximises J
 
 
 def test_bc_fits_the_expert_actions():
-    data = pendulum_data(n_trajs=5)
+    data = pendulum_data(n_trajectories=5)
     curve = _metric_curve(bc, small(bc, steps=300, hidden=(64, 64)), data, "mse", steps=300)
     assert curve[-1] < 0.2 * curve[0]
 
@@ -238,7 +238,7 @@ def test_advil_preset_trains_ant_for_c3s_100k_steps():
 
 
 def test_bc_tanh_network_fits_and_bad_activation_is_refused():
-    data = pendulum_data(n_trajs=5)
+    data = pendulum_data(n_trajectories=5)
     curve = _metric_curve(bc, small(bc, steps=300, hidden=(64, 64), activation="tanh"), data, "mse", steps=300)
     assert curve[-1] < 0.2 * curve[0]
     with pytest.raises(O.ConfigError, match="activation"):

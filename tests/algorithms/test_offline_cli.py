@@ -18,7 +18,7 @@ from .test_offline import one_thread, pendulum_data  # noqa: F401  (one_thread: 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     path = tmp_path_factory.mktemp("demos") / "pendulum.npz"
-    save_demos(pendulum_data(n_trajs=4).dataset, path)
+    save_demos(pendulum_data(n_trajectories=4).dataset, path)
     return path
 
 

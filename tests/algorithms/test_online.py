@@ -210,7 +210,7 @@ def pendulum_demos(tmp_path_factory):
     return path
 
 
-TINY = dict(total_timesteps=400, eval_freq=200, eval_episodes=1, learning_starts=50, train_freq=16, gradient_steps=2,
+TINY = dict(steps=400, eval_every=200, eval_episodes=1, learning_starts=50, train_freq=16, gradient_steps=2,
             batch_size=32, hidden=[32, 32], buffer_size=10_000)
 
 

@@ -19,10 +19,10 @@ from moma.errors import ConfigError
 
 from .test_online import TINY, pendulum_demos  # noqa: F401
 
-GAIL_TINY = dict(total_timesteps=256, eval_freq=128, eval_episodes=1, n_steps=32, n_envs=2, batch_size=32, n_epochs=1,
-                 hidden=(16, 16), disc_hidden=(16, 16), disc_updates_per_round=4)
+GAIL_TINY = dict(steps=256, eval_every=128, eval_episodes=1, n_steps=32, n_envs=2, batch_size=32, n_epochs=1,
+                 hidden=(16, 16), f_hidden=(16, 16), f_updates_per_round=4)
 SAC_TINY = {**TINY, "hidden": (32, 32)}
-ADRIL_TINY = {**SAC_TINY, "f_update_freq": 100, "restart_every": 100}
+ADRIL_TINY = {**SAC_TINY, "f_update_every": 100, "restart_every": 100}
 CASES = {"sqil": SAC_TINY, "adril": ADRIL_TINY, "gail": GAIL_TINY}
 
 
@@ -73,7 +73,7 @@ def test_plain_learn_sees_the_rows_and_makes_the_updates_of_moma_train(name, pen
               for r in logged if not any(k.startswith("eval/") for k in r)]
 
     plain, recorder = make(name, pendulum_demos), Recorder()
-    plain.learn(trained.config.total_timesteps, callbacks=[recorder])
+    plain.learn(trained.config.steps, callbacks=[recorder])
     assert [as_logged(s, m) for s, m in recorder.rows] == logged
     assert_same_params(plain, trained)
     keys = set().union(*(m for _, m in logged))
@@ -107,12 +107,12 @@ def test_gail_in_pieces_makes_the_updates_of_one_learn(pendulum_demos):
 
 
 def test_linear_rate_runs_over_the_configs_steps_however_learn_is_split(pendulum_demos):
-    """total_timesteps=512, restart_every=None: after 256 steps the rate is half the initial one,
+    """steps=512, restart_every=None: after 256 steps the rate is half the initial one,
     in a learn(256) as in the first half of a learn(512), and the second learn(256) goes on from there."""
     torch.set_num_threads(1)
-    whole = make("sqil", pendulum_demos, total_timesteps=512).learn(512)
-    parts = make("sqil", pendulum_demos, total_timesteps=512).learn(256)
-    lr, optimizer = parts.config.learning_rate, parts.model.actor.optimizer
+    whole = make("sqil", pendulum_demos, steps=512).learn(512)
+    parts = make("sqil", pendulum_demos, steps=512).learn(256)
+    lr, optimizer = parts.config.lr, parts.model.actor.optimizer
     assert optimizer.param_groups[0]["lr"] == pytest.approx(lr * 0.5)  # SB3's own progress: 0 here
     parts.learn(256)
     assert optimizer.param_groups[0]["lr"] == 0.0
@@ -143,7 +143,7 @@ def test_sb3_callbacks_run_beside_moma_callbacks_on_sac_adril(pendulum_demos):
     torch.set_num_threads(1)
     # Pendulum's episodes are 200 steps (no restart nor boundary cuts them short): SB3's callback
     # stops SB3 at the end of the second
-    learner = make("adril", pendulum_demos, restart_every=None, eval_freq=5_000, total_timesteps=10_000)
+    learner = make("adril", pendulum_demos, restart_every=None, eval_every=5_000, steps=10_000)
     recorder, count = Recorder(), CountSteps.make()
     learner.learn(10_000, callbacks=[count, StopTrainingOnMaxEpisodes(max_episodes=2), recorder])
     assert learner.step == 400 and type(count).calls == 400
@@ -182,7 +182,7 @@ def test_checkpoints_off_the_boundaries_still_resume_exactly(pendulum_demos, tmp
 
 
 def test_learner_states_from_before_boundaries_in_learn_load(pendulum_demos):
-    """Their checkpoints fell on the config's boundaries only: the next is boundaries x eval_freq."""
+    """Their checkpoints fell on the config's boundaries only: the next is boundaries x eval_every."""
     learner = make("sqil", pendulum_demos).learn(224)  # boundaries at 0 and 200 (the rollout start 208)
     state = learner.state_dict()
     assert (state["boundaries"], state["next_boundary"]) == (2, 400)

@@ -38,7 +38,7 @@ def curve(tmp_path):
     return [e["mean"] for e in read_jsonl(tmp_path / "evals.jsonl")]
 
 
-@pytest.mark.parametrize("algo,extra", [("adril", {"f_update_freq": 1000, "restart_every": None}), ("sqil", {})])
+@pytest.mark.parametrize("algo,extra", [("adril", {"f_update_every": 1000, "restart_every": None}), ("sqil", {})])
 def test_soft_q_learners_imitate_cartpole(algo, extra, demos, tmp_path):
     import importlib
 
@@ -53,8 +53,8 @@ def test_soft_q_learners_imitate_cartpole(algo, extra, demos, tmp_path):
 def test_gail_improves_on_cartpole(demos, tmp_path):
     from moma.algorithms import gail
 
-    overrides = dict(total_timesteps=16_000, eval_freq=8_000, eval_episodes=5, n_envs=4, n_steps=128, n_epochs=4, hidden=[64, 64],
-                     disc_hidden=[64, 64], disc_updates_per_round=10)
+    overrides = dict(steps=16_000, eval_every=8_000, eval_episodes=5, n_envs=4, n_steps=128, n_epochs=4, hidden=[64, 64],
+                     f_hidden=[64, 64], f_updates_per_round=10)
     spec = RunSpec("gail", "CartPole-v1", data=str(demos), n_trajectories=5, overrides=overrides)
     run_algorithm(gail, spec, tmp_path)
     j = curve(tmp_path)

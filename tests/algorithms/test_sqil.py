@@ -13,7 +13,7 @@ from moma.experiments import RunSpec
 
 from .test_online import TINY, check_resume_is_exact, pendulum_demos, run_algorithm  # noqa: F401
 
-DQN_TINY = dict(total_timesteps=400, eval_freq=200, eval_episodes=1, discrete_hidden=[16, 16], dqn_batch_size=16,
+DQN_TINY = dict(steps=400, eval_every=200, eval_episodes=1, hidden_discrete=[16, 16], dqn_batch_size=16,
                 dqn_target_update_interval=50, buffer_size=5_000)
 
 
@@ -40,7 +40,7 @@ def cartpole_demos(tmp_path_factory):
 
 def test_defaults_are_table_9():
     cfg = sqil.Config()
-    assert (cfg.gamma, cfg.tau, cfg.train_freq, cfg.gradient_steps, cfg.learning_rate) == (0.98, 0.02, 64, 64, 7.3e-4)
+    assert (cfg.gamma, cfg.tau, cfg.train_freq, cfg.gradient_steps, cfg.lr) == (0.98, 0.02, 64, 64, 7.3e-4)
     assert cfg.sampling == "balanced" and cfg.expert_fraction == 0.5 and cfg.hidden == (256, 256)
 
 
@@ -63,7 +63,7 @@ def test_sac_batches_are_half_expert_with_labels(pendulum_demos):
 
 def test_boltzmann_policy_samples_softmax_of_q(cartpole_demos):
     spec = RunSpec("sqil", "CartPole-v1", data=str(cartpole_demos), n_trajectories=3, overrides=DQN_TINY)
-    model = build(sqil, spec, sqil.Config(**{**DQN_TINY, "discrete_hidden": (16, 16)}))
+    model = build(sqil, spec, sqil.Config(**{**DQN_TINY, "hidden_discrete": (16, 16)}))
     assert model.exploration_rate == 0.0  # all exploration is the Boltzmann policy's
     obs = np.zeros((1, 4), np.float32)
     with torch.no_grad():

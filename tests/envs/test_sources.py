@@ -74,7 +74,7 @@ def test_evaluate_on_an_instance_runs_its_50_step_episodes_and_leaves_it_open():
 
 
 def test_collect_demos_from_a_factory_keeps_its_time_limit():
-    demos = moma.collect_demos(swing, fifty, n_trajs=2, seed=0)
+    demos = moma.collect_demos(swing, fifty, n_trajectories=2, seed=0)
     assert [len(t) for t in demos.trajectories] == [50, 50] and demos.env_id == "Pendulum-v1"
     assert all(t.truncated for t in demos.trajectories)
 
@@ -86,7 +86,7 @@ def test_a_vector_env_of_an_instance_is_refused_with_what_to_pass():
 
 
 def test_bc_on_an_instance_evaluates_on_it_and_load_asks_for_it_again(tmp_path):
-    demos = moma.collect_demos(swing, fifty, n_trajs=2, seed=0)
+    demos = moma.collect_demos(swing, fifty, n_trajectories=2, seed=0)
     inst = fifty()
     bc = moma.BC(inst, demos=demos, config=moma.BC.Config(steps=20, log_every=10, eval_episodes=1, progress=False), seed=0)
     result = moma.train(bc, 20)
@@ -99,7 +99,7 @@ def test_bc_on_an_instance_evaluates_on_it_and_load_asks_for_it_again(tmp_path):
 
 
 def test_a_learner_on_an_id_with_kwargs_is_rebuilt_with_them(tmp_path):
-    demos = moma.collect_demos(swing, fifty, n_trajs=2, seed=0)
+    demos = moma.collect_demos(swing, fifty, n_trajectories=2, seed=0)
     env = as_env_source("Pendulum-v1", max_episode_steps=50)
     bc = moma.BC(env, demos=demos, config=moma.BC.Config(steps=10, log_every=10, progress=False), seed=0).learn(10)
     again = moma.BC.load(bc.save(tmp_path / "bc.zip"))
@@ -108,10 +108,10 @@ def test_a_learner_on_an_id_with_kwargs_is_rebuilt_with_them(tmp_path):
 
 
 def test_adril_trains_on_a_factorys_50_step_episodes_and_refuses_an_instance():
-    demos = moma.collect_demos(swing, fifty, n_trajs=2, seed=0)
-    tiny = moma.AdRIL.config_for("Pendulum-v1", total_timesteps=160, eval_freq=160, eval_episodes=1, learning_starts=50,
+    demos = moma.collect_demos(swing, fifty, n_trajectories=2, seed=0)
+    tiny = moma.AdRIL.config_for("Pendulum-v1", steps=160, eval_every=160, eval_episodes=1, learning_starts=50,
                                  train_freq=16, gradient_steps=1, batch_size=32, hidden=[16, 16], buffer_size=1_000,
-                                 f_update_freq=100)
+                                 f_update_every=100)
     learner = moma.AdRIL(fifty, demos=demos, config=tiny, seed=0).learn(160)
     lengths = [info["l"] for info in learner.model.ep_info_buffer]
     assert lengths == [50, 50, 50]

@@ -70,7 +70,7 @@ def test_evaluate_and_collect_demos_take_the_per_observation_lambda():
     """Today's user's lambda: it crashed deep in the rollout with a bare IndexError."""
     result = moma.evaluate(lambda o: int(o[2] > 0), "CartPole-v1", n_episodes=2, seed=0)
     assert result.returns == moma.evaluate(per_batch, "CartPole-v1", n_episodes=2, seed=0).returns
-    demos = moma.collect_demos(lambda o: int(o[2] > 0), "CartPole-v1", n_trajs=2, seed=0)
+    demos = moma.collect_demos(lambda o: int(o[2] > 0), "CartPole-v1", n_trajectories=2, seed=0)
     assert tuple(t.ret for t in demos.trajectories) == result.returns  # the same seeds, 0 and 1
     expert = CallableExpert(per_observation, CARTPOLE_OBS, TWO)
     assert expert.act(np.array([0, 0, 1.0, 0])) == 1  # one observation in, one action out

@@ -76,12 +76,12 @@ def test_adril_authors_weighting_matches_the_authors_loop_round_by_round():
     # its iteration (0 in round 1, j from round 2 on: set_iter(j + 1) after round j), and the buffer
     # has iter = j - 1 and N_learner = the episodes completed so far (one 1000-step episode a round).
     # moma's round k is their round k + 1.
-    n_trajs = 5
+    n_trajectories = 5
     for k in range(7):
         moma_rounds = np.array([E, E] + [r for r in range(k + 1) for _ in range(2)])
         tags = np.array([-1, -1] + [(0 if r == 0 else r + 1) for r in range(k + 1) for _ in range(2)])
-        expected = authors_sample_rewards(tags, buffer_iter=k, n_learner=k, n_expert_trajs=n_trajs)
-        got = adril_rewards(moma_rounds, k, n_expert=n_trajs, n_past=k, weighting="authors")
+        expected = authors_sample_rewards(tags, buffer_iter=k, n_learner=k, n_expert_trajs=n_trajectories)
+        got = adril_rewards(moma_rounds, k, n_expert=n_trajectories, n_past=k, weighting="authors")
         np.testing.assert_allclose(got, expected, rtol=1e-6, err_msg=f"round {k}")
     # round 3: rounds 0 and 1 penalised (-1/3), round 2 (just finished) and 3 (current) at 0
     np.testing.assert_allclose(adril_rewards(np.array([E, 0, 1, 2, 3]), 3, n_expert=5, n_past=3, weighting="authors"),

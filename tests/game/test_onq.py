@@ -51,7 +51,7 @@ def test_ftrl_policy_loss_by_hand():
     assert f_learner.tolist() == [[3.0, 7.0], [-2.0, -6.0]]
     assert f_expert.tolist() == [[1.0, 5.0], [-1.0, -1.0]]
     # gap = (5 - 3) + (-4 - (-1)) = -1; pi_loss = -1 + 0.1 * 0.5 = -0.95
-    loss, m = ftrl_policy_loss(f_learner, f_expert, torch.tensor(0.5), bc_scale=0.1)
+    loss, m = ftrl_policy_loss(f_learner, f_expert, torch.tensor(0.5), bc_weight=0.1)
     assert float(m["pi_gap"]) == pytest.approx(-1.0)
     assert float(m["pi_gap_last_round"]) == pytest.approx(-3.0)
     assert float(loss.detach()) == pytest.approx(-0.95)
@@ -68,14 +68,14 @@ def test_ftrl_policy_loss_with_round_weights_by_hand():
     expert_m = torch.tensor([[[0.0], [2.0]], [[1.0], [1.0]]])
     f_learner = stacked_mlp(layers, learner_m).squeeze(-1)
     f_expert = stacked_mlp(layers, expert_m).squeeze(-1)
-    loss, m = ftrl_policy_loss(f_learner, f_expert, torch.tensor(0.5), bc_scale=0.1, round_weights=torch.tensor([0.5, 1.0]))
+    loss, m = ftrl_policy_loss(f_learner, f_expert, torch.tensor(0.5), bc_weight=0.1, round_weights=torch.tensor([0.5, 1.0]))
     assert float(m["pi_gap"]) == pytest.approx(-2.0)
     assert float(loss.detach()) == pytest.approx(-1.95)
     loss.backward()
     # round 0: slope 2, batch of 2, weight 0.5 -> 0.5 each; round 1: slope -1, batch 2, weight 1 -> -0.5
     assert learner_m.grad.squeeze(-1).tolist() == [[0.5, 0.5], [-0.5, -0.5]]
     with pytest.raises(ValueError, match="round_weights has shape"):
-        ftrl_policy_loss(f_learner, f_expert, torch.tensor(0.5), bc_scale=0.1, round_weights=torch.ones(3))
+        ftrl_policy_loss(f_learner, f_expert, torch.tensor(0.5), bc_weight=0.1, round_weights=torch.ones(3))
 
 
 def test_stacked_mlp_matches_each_network():

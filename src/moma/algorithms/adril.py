@@ -2,7 +2,7 @@
 
 AdRIL is SAC (soft Q-learning DQN for discrete actions) whose replay buffer holds every expert
 transition from the start and relabels the whole buffer at the end of each round of
-``f_update_freq`` environment steps with minus the cost of equation (5): under the indicator
+``f_update_every`` environment steps with minus the cost of equation (5): under the indicator
 kernel, expert rows +1/|D_E|, the rows of every earlier round -1/|D̄_k| (all learner data so far),
 the current round's rows 0 (times ``reward_scale``, |D_E| by default, so that expert rows get 1).
 The round of each row is a field of the buffer of its own (``ImitationReplayBuffer.rounds``);
@@ -17,7 +17,7 @@ steps without updates. ``restart_every=1250``, the default, does the same inside
 over the whole run instead (the two loops' curves are on the documentation's results page).
 
     moma train adril --env HalfCheetahBulletEnv-v0 \\
-        --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
+        --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajectories 5
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ class Config(OffPolicyConfig):
     """AdRIL's settings: Table 10 (SAC's are those of ``OffPolicyConfig``)."""
 
     sampling: str = field("standard", "C.3: standard sampling (HalfCheetah); \"balanced\" for Ant (Figure 7)")
-    f_update_freq: int = field(1250, "Table 10: environment steps per round (reward recomputation)")
-    restart_every: int | None = field(1250, "the authors' Bullet loop: SB3's learn(1250) once per round (their other envs: every 25,000); keep it equal to f_update_freq; none: one decay over the run")
+    f_update_every: int = field(1250, "Table 10: environment steps per round (reward recomputation)")
+    restart_every: int | None = field(1250, "the authors' Bullet loop: SB3's learn(1250) once per round (their other envs: every 25,000); keep it equal to f_update_every; none: one decay over the run")
     weighting: str = field("count", "\"count\": equation (5); \"authors\": the authors' code (expert 1/N_E trajectories, past -1/episodes so far, the round just finished at 0); \"rounds\": expert 1, past -1/k (times reward_scale)", choices=WEIGHTINGS)
     reward_scale: float | None = field(None, "factor on the rewards; None: |D_E| (expert rows get 1), or 1 under weighting=\"authors\"")
     kernel: str = field("indicator", "\"indicator\" (equation 5 as run in the paper) or \"gaussian\" (B.2)", choices=KERNELS)
@@ -60,8 +60,8 @@ class Config(OffPolicyConfig):
 
 def check_config(cfg: Config) -> None:
     check_offpolicy_config(cfg)
-    if cfg.f_update_freq < 1:
-        raise ConfigError(f"f_update_freq must be at least 1, got {cfg.f_update_freq}")
+    if cfg.f_update_every < 1:
+        raise ConfigError(f"f_update_every must be at least 1, got {cfg.f_update_every}")
 
 
 # -- the rewards: equation (5) over the buffer, one labeler per kernel --------------------------------
@@ -101,7 +101,7 @@ class IndicatorLabels:
                 raise ConfigError(
                     f"AdRIL weighting='authors' divides by the learner's completed episodes, and none ended "
                     f"in the {k} round(s) of {buffer.round_length} steps so far (rounds shorter "
-                    f"than an episode?): use weighting='count', or a longer f_update_freq")
+                    f"than an episode?): use weighting='count', or a longer f_update_every")
         else:
             n_expert, n_past = len(buffer.expert), int(earlier.sum())
         kw = dict(n_expert=n_expert, n_past=n_past, weighting=self.weighting, scale=self.scale)
@@ -208,4 +208,4 @@ class AdRIL(OffPolicyLearner):
         return labels_for(self.config)
 
     def round_length(self) -> int:
-        return self.config.f_update_freq
+        return self.config.f_update_every

@@ -44,9 +44,9 @@ class Settings:
 
     steps: int = field(50_000, "gradient steps (C.3: 50k for HalfCheetah, 100k for Ant)")
     batch_size: int = field(1024, "minibatch of expert (s, a) pairs (Table 11)")
-    lr_pi: float = field(8e-6, "policy learning rate eta_pi (Table 11)")
+    lr: float = field(8e-6, "policy learning rate eta_pi (Table 11)")
     lr_f: float = field(8e-4, "critic learning rate eta_f (Table 11)")
-    grad_target: float = field(0.4, "target norm of the critic's gradient on interpolates (Table 11)")
+    gp_target: float = field(0.4, "target norm of the critic's gradient on interpolates (Table 11)")
     gp_weight: float = field(10.0, "weight of the critic's gradient penalty (Table 11)")
     ortho_weight: float = field(1e-4, "policy orthogonal regularisation (Table 11)")
     mse_weight: float = field(0.2, "policy MSE regularisation towards the expert action (Table 11)")
@@ -88,7 +88,7 @@ class AdVILStack(O.OfflineStack):
         self.pi = O.StackedMLP((data.obs_dim, *hidden, data.act_dim), init_gens, init=cfg.init)
         self.f = O.StackedMLP((data.obs_dim + data.act_dim, *hidden, 1), init_gens, init=cfg.init)
         self.pi_params, self.f_params = self.pi.parameters(), self.f.parameters()
-        self.opt_pi = O.make_adam(self.pi_params, cfg.lr_pi)
+        self.opt_pi = O.make_adam(self.pi_params, cfg.lr)
         self.opt_f = O.make_adam(self.f_params, cfg.lr_f)
         self.random = O.StackedRandomness(self.seeds)
         self.expert_actions = O.one_hot(data.acts, data.n_actions) if data.discrete else data.acts
@@ -132,7 +132,7 @@ class AdVILStack(O.OfflineStack):
         values = self.f(torch.cat([learner_sa, expert_sa], 1)).squeeze(-1)  # one pass for both
         eps = batch["eps"]
         interpolates = eps * expert_sa + (1 - eps) * learner_sa
-        gp, m_gp = gradient_norm_penalty(self.f.input_gradient(interpolates), cfg.grad_target, cfg.gp_weight)
+        gp, m_gp = gradient_norm_penalty(self.f.input_gradient(interpolates), cfg.gp_target, cfg.gp_weight)
         f_loss, m_f = advil_f_loss(values[:, :n], values[:, n:], gp)
         O.set_grads(self.f_params, torch.autograd.grad(f_loss.sum(), self.f_params))
         if clip:

@@ -1,8 +1,8 @@
 """Behavioural cloning (Tables 6 and 7): supervised learning of the expert's actions.
 
 Continuous actions: an MLP 256x256 ReLU regressing the expert action in [-1, 1] units with MSE
-(``loss="mse"``), or a Gaussian with a state-independent log-std trained by log-likelihood
-(``loss="gaussian"``, what imitation's BC on SB3's policy does). Discrete actions: 64x64 and
+(``bc_loss="mse"``), or a Gaussian with a state-independent log-std trained by log-likelihood
+(``bc_loss="gaussian"``, what imitation's BC on SB3's policy does). Discrete actions: 64x64 and
 cross-entropy. No entropy or L2 term (Table 7); 100k gradient steps (Table 6) at batch 32.
 
 Usage::
@@ -32,7 +32,7 @@ class Settings:
     steps: int = field(100_000, "gradient steps (Table 6: 100k)")
     batch_size: int = field(32, "minibatch size (imitation's BC default)")
     lr: float = field(1e-3, "Adam learning rate (imitation's BC default)")
-    loss: str = field("mse", "continuous actions: 'mse' or 'gaussian' (log-likelihood)", choices=("mse", "gaussian"))
+    bc_loss: str = field("mse", "continuous actions: 'mse' or 'gaussian' (log-likelihood)", choices=("mse", "gaussian"))
     entropy_weight: float = field(0.0, "entropy bonus of the Gaussian loss (Table 7: 0)")
     l2_weight: float = field(0.0, "L2 weight penalty (Table 7: 0)")
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions")
@@ -58,7 +58,7 @@ class BCStack(O.OfflineStack):
     def __init__(self, cfg: Config, data: O.OfflineData, seeds: Sequence[int]):
         self.cfg, self.data, self.seeds = cfg, data, list(seeds)
         self.hidden = tuple(cfg.hidden_discrete if data.discrete else cfg.hidden)
-        self.gaussian = cfg.loss == "gaussian" and not data.discrete
+        self.gaussian = cfg.bc_loss == "gaussian" and not data.discrete
         self.pi = O.StackedMLP((data.obs_dim, *self.hidden, data.act_dim), [O.generator(s) for s in self.seeds], init=cfg.init,
                                activation=cfg.activation)
         self.params = self.pi.parameters()

@@ -41,17 +41,17 @@ class Config(InteractiveConfig):
 
     NAME: ClassVar[str] = "dagger"
 
-    steps: int = field(10_000, "gradient steps per round (Table 13: 1e4; Table 15: 5e3 on the forest)")
-    loss: str = field("auto", "supervised loss: auto (ce for discrete, mse for continuous), ce or mse", choices=("auto", "ce", "mse"))
+    updates_per_round: int = field(10_000, "gradient steps per round (Table 13: 1e4; Table 15: 5e3 on the forest)")
+    bc_loss: str = field("auto", "supervised loss: auto (ce for discrete, mse for continuous), ce or mse", choices=("auto", "ce", "mse"))
 
     def __post_init__(self):
         super().__post_init__()
-        if self.steps < 0:
-            raise ConfigError(f"dagger: steps must be at least 0, got {self.steps}")
+        if self.updates_per_round < 0:
+            raise ConfigError(f"dagger: updates_per_round must be at least 0, got {self.updates_per_round}")
 
 
 #: Environment presets: the forest's values (Table 15).
-PRESETS = {"moma/Forest-v0": {"steps": 5_000}}
+PRESETS = {"moma/Forest-v0": {"updates_per_round": 5_000}}
 
 
 
@@ -61,9 +61,9 @@ class DAggerCore:
     def __init__(self, cfg: Config, env_id: str, first: RoundData, seed: int = 0):
         self.cfg, self.env_id = cfg, env_id
         self.policy = make_learner_policy(cfg, env_id, first)
-        loss = cfg.loss if cfg.loss != "auto" else ("ce" if self.policy.head == "categorical" else "mse")
+        loss = cfg.bc_loss if cfg.bc_loss != "auto" else ("ce" if self.policy.head == "categorical" else "mse")
         if loss not in ("ce", "mse") or (loss == "ce") != (self.policy.head == "categorical"):
-            raise ConfigError(f"dagger: loss {cfg.loss!r} does not fit the {self.policy.head} policy of {env_id} (ce: discrete, mse: continuous)")
+            raise ConfigError(f"dagger: bc_loss {cfg.bc_loss!r} does not fit the {self.policy.head} policy of {env_id} (ce: discrete, mse: continuous)")
         self.loss = loss
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
         self.generator = torch_generator(seed)
@@ -91,7 +91,7 @@ class DAggerCore:
         actions = actions.long() if self.loss == "ce" else actions.float().reshape(len(actions), -1)
         totals: dict[str, float] = {}
         self.policy.train()
-        for step in range(self.cfg.steps):
+        for step in range(self.cfg.updates_per_round):
             idx = torch.randint(len(obs), (self.cfg.batch_size,), generator=self.generator)
             loss, metrics = self.supervised_loss(obs[idx], actions[idx])
             self.optimizer.zero_grad(set_to_none=True)
@@ -100,8 +100,8 @@ class DAggerCore:
             for k, v in metrics.items():
                 totals[k] = totals.get(k, 0.0) + float(v)
         self.policy.eval()
-        self.steps_done += self.cfg.steps
-        return {k: v / self.cfg.steps for k, v in totals.items()}
+        self.steps_done += self.cfg.updates_per_round
+        return {k: v / self.cfg.updates_per_round for k, v in totals.items()}
 
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
@@ -118,8 +118,8 @@ class DAgger(InteractiveLearner):
     """DAgger as a moma learner: ``DAgger(env, expert=..., config=DAgger.Config(...), seed=0).learn(rounds)``.
 
     ``learn(n)`` plays exactly n rounds. ``Config.rounds`` is the planned number: what
-    ``moma.train`` (and ``moma train dagger``) run when given no length. ``Config.steps`` is not a
-    length of the run: it is the supervised updates made after each round."""
+    ``moma.train`` (and ``moma train dagger``) run when given no length. ``Config.updates_per_round``
+    is the supervised updates made after each round."""
 
     name = "dagger"
     Config = Config

@@ -14,7 +14,7 @@ treats termination (no bootstrap) and time limits (bootstrap from the final obse
 episodes of any length mix freely in a rollout.
 
     moma train gail --env HalfCheetahBulletEnv-v0 \\
-        --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
+        --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajectories 5
 """
 
 from __future__ import annotations
@@ -38,19 +38,19 @@ NAME = "gail"
 class Config:
     """GAIL's settings: Table 8 and what the authors' code (imitation + SB3 PPO) left at defaults."""
 
-    total_timesteps: int = field(500_000, "environment steps (C.2: online learners train for 500k)")
+    steps: int = field(500_000, "environment steps (C.2: online learners train for 500k)")
     n_trajectories: int = field(5, "expert trajectories when the spec names none (C.2: 5 for HalfCheetah)")
-    eval_freq: int = field(25_000, "environment steps between evaluations")
+    eval_every: int = field(25_000, "environment steps between evaluations")
     eval_episodes: int = field(10, "C.2: 10 trajectories per point")
     n_steps: int = field(1024, "Table 8: PPO steps per env copy per rollout")
     n_envs: int = field(8, "the authors' code: make_vec_env(env, n_envs=8)")
     expert_batch_size: int = field(32, "Table 8: expert pairs per discriminator batch")
-    disc_updates_per_round: int = field(2, "imitation's default n_disc_updates_per_round, as the authors ran it")
-    disc_hidden: tuple[int, ...] = field((256, 256), "the authors' code: ActObsMLP hid_sizes=(256, 256)")
-    disc_learning_rate: float = field(1e-3, "imitation's default (Adam's default learning rate)")
+    f_updates_per_round: int = field(2, "imitation's default n_disc_updates_per_round, as the authors ran it")
+    f_hidden: tuple[int, ...] = field((256, 256), "the authors' code: ActObsMLP hid_sizes=(256, 256)")
+    lr_f: float = field(1e-3, "imitation's default (Adam's default learning rate)")
     hidden: tuple[int, ...] = field((256, 256), "the authors' code: PPO net_arch=[256, 256]")
-    discrete_hidden: tuple[int, ...] = field((64, 64), "the authors' code: 64 x 64 for discrete tasks")
-    learning_rate: float = field(3e-4, "SB3's PPO default")
+    hidden_discrete: tuple[int, ...] = field((64, 64), "the authors' code: 64 x 64 for discrete tasks")
+    lr: float = field(3e-4, "SB3's PPO default")
     batch_size: int = field(64, "SB3's PPO default")
     n_epochs: int = field(10, "SB3's PPO default")
     gamma: float = field(0.99, "SB3's PPO default")
@@ -58,7 +58,7 @@ class Config:
     ent_coef: float = field(0.0, "SB3's PPO default")
 
     def __post_init__(self):
-        for name in ("total_timesteps", "eval_freq", "eval_episodes", "n_steps", "n_envs", "expert_batch_size", "disc_updates_per_round", "batch_size", "n_epochs"):
+        for name in ("steps", "eval_every", "eval_episodes", "n_steps", "n_envs", "expert_batch_size", "f_updates_per_round", "batch_size", "n_epochs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"gail: {name} must be at least 1, got {getattr(self, name)}")
 
@@ -100,8 +100,8 @@ class GAILState:
         self.expert_obs = torch.as_tensor(obs, dtype=torch.float32)
         self.expert_acts = torch.as_tensor(acts)
         torch.manual_seed(seed)
-        self.disc = Discriminator(observation_space, action_space, cfg.disc_hidden, norm.mean, norm.std + 1e-8)
-        self.opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_learning_rate)
+        self.disc = Discriminator(observation_space, action_space, cfg.f_hidden, norm.mean, norm.std + 1e-8)
+        self.opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.lr_f)
         self.gen = torch.Generator().manual_seed(seed + 1)
         self.wrapper = None  # the reward wrapper (sb3_glue.RewardWrapper): the rollout's pairs
 
@@ -115,7 +115,7 @@ class GAILState:
         obs, acts = torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(acts)
         b = self.cfg.expert_batch_size
         metrics: dict[str, float] = {}
-        for _ in range(self.cfg.disc_updates_per_round):
+        for _ in range(self.cfg.f_updates_per_round):
             e = torch.randint(0, len(self.expert_obs), (b,), generator=self.gen)
             g = torch.randint(0, len(obs), (b,), generator=self.gen)
             loss, metrics = gail_discriminator_loss(self.disc(self.expert_obs[e], self.expert_acts[e]), self.disc(obs[g], acts[g]))
@@ -149,14 +149,14 @@ class GAIL(OnlineLearner):
         gail = GAILState(cfg, self.demos, self.observation_space, self.action_space, self.seed)
         venv = RewardWrapper(make_sb3_vec_env(self.env_id, cfg.n_envs), gail.reward)
         gail.wrapper = venv
-        hidden = cfg.discrete_hidden if isinstance(self.action_space, gym.spaces.Discrete) else cfg.hidden
+        hidden = cfg.hidden_discrete if isinstance(self.action_space, gym.spaces.Discrete) else cfg.hidden
         model = PPO(
-            "MlpPolicy", venv, n_steps=cfg.n_steps, learning_rate=cfg.learning_rate, batch_size=cfg.batch_size,
+            "MlpPolicy", venv, n_steps=cfg.n_steps, learning_rate=cfg.lr, batch_size=cfg.batch_size,
             n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
             policy_kwargs=dict(net_arch=list(hidden)), seed=self.seed, device=self.device, verbose=0,
         )
         return model, gail
 
     def after_rollout(self) -> None:
-        """``disc_updates_per_round`` discriminator steps on the rollout just collected."""
+        """``f_updates_per_round`` discriminator steps on the rollout just collected."""
         self.record(self.extra.train_discriminator())

@@ -6,7 +6,7 @@ m. A moment map is any callable ``m(obs, action) -> (n, dim)`` tensor with a ``d
 differentiable in ``action`` (the policy's gradient flows through it):
 
 - ``obs``: (n, obs_dim) float tensor, the states the discriminator reads (the full state on the
-  truncated LunarLander, see ``DAeQuILConfig.discriminator_obs``);
+  truncated LunarLander, see ``DAeQuILConfig.f_obs``);
 - ``action``: the action *representation*: for discrete actions the (n, n_actions) probabilities
   (the learner's softmax, the expert's one-hot), for continuous actions the (n, act_dim) action in
   the environment's units (the forest: the heading in radians).

@@ -41,22 +41,22 @@ class OffPolicyConfig:
     def __post_init__(self):
         check_offpolicy_config(self)
 
-    total_timesteps: int = field(500_000, "environment steps (C.2: online learners train for 500k)")
+    steps: int = field(500_000, "environment steps (C.2: online learners train for 500k)")
     n_trajectories: int = field(5, "expert trajectories when the spec names none (C.2: 5 for HalfCheetah)")
     sampling: str = field("balanced", "\"standard\" (uniform over all rows) or \"balanced\" (expert_fraction)", choices=SAMPLINGS)
     expert_fraction: float = field(0.5, "share of each batch drawn from expert rows when balanced")
-    eval_freq: int = field(25_000, "environment steps between evaluations (the paper's curves)")
+    eval_every: int = field(25_000, "environment steps between evaluations (the paper's curves)")
     eval_episodes: int = field(10, "C.2: \"we average the cumulative reward of 10 trajectories\"")
     # SAC (continuous actions)
     gamma: float = field(0.98, "Tables 9 and 10")
     tau: float = field(0.02, "Tables 9 and 10")
     train_freq: int = field(64, "Tables 9 and 10")
     gradient_steps: int = field(64, "Tables 9 and 10")
-    learning_rate: float = field(7.3e-4, "Tables 9 and 10: linear schedule from 7.3e-4")
-    lr_schedule: str = field("linear", "\"linear\" (to 0 at total_timesteps, or at each restart) or \"constant\"", choices=("linear", "constant"))
+    lr: float = field(7.3e-4, "Tables 9 and 10: linear schedule from 7.3e-4")
+    lr_schedule: str = field("linear", "\"linear\" (to 0 at steps, or at each restart) or \"constant\"", choices=("linear", "constant"))
     # None: one SB3 learn() call for the whole run. N: what the authors' code does, which calls
     # learn() anew every N env steps (AdRIL: 1250, one round; SQIL: 25,000, one evaluation): each
-    # call restarts the linear schedule from learning_rate, resets the envs and takes
+    # call restarts the linear schedule from lr, resets the envs and takes
     # learning_starts random-action steps without updates (``RestartCallback``).
     restart_every: int | None = None
     hidden: tuple[int, ...] = field((256, 256), "C.2: 256 x 2 ReLU for every learner")
@@ -65,8 +65,8 @@ class OffPolicyConfig:
     learning_starts: int = field(100, "SB3's default (the authors kept it)")
     ent_coef: str = field("auto", "the authors' code: ent_coef='auto'")
     # soft Q-learning (discrete actions): SB3's DQN defaults with the authors' changes
-    discrete_hidden: tuple[int, ...] = field((64, 64), "the authors' code: net_arch=[64, 64]")
-    dqn_learning_rate: float = field(1e-4, "SB3's DQN default")
+    hidden_discrete: tuple[int, ...] = field((64, 64), "the authors' code: net_arch=[64, 64]")
+    dqn_lr: float = field(1e-4, "SB3's DQN default")
     dqn_gamma: float = field(0.99, "SB3's DQN default (the authors did not change it)")
     dqn_batch_size: int = field(32, "SB3's DQN default")
     dqn_train_freq: int = field(4, "SB3's DQN default")
@@ -78,7 +78,7 @@ class OffPolicyConfig:
 def check_offpolicy_config(cfg: OffPolicyConfig) -> None:
     if not 0.0 < cfg.expert_fraction < 1.0:
         raise ConfigError(f"expert_fraction must be in (0, 1), got {cfg.expert_fraction}")
-    for name in ("total_timesteps", "eval_freq", "eval_episodes", "train_freq", "gradient_steps", "batch_size", "buffer_size"):
+    for name in ("steps", "eval_every", "eval_episodes", "train_freq", "gradient_steps", "batch_size", "buffer_size"):
         if getattr(cfg, name) < 1:
             raise ConfigError(f"{name} must be at least 1, got {getattr(cfg, name)}")
     if cfg.temperature <= 0:
@@ -105,7 +105,7 @@ class OnlineLearner(Learner):
     learner's own (the buffer's statistics and SAC's diagnostics at the end of each AdRIL round,
     GAIL's discriminator). The buffer's statistics come again at each boundary and at the end.
 
-    Boundaries: at the first point at or past each multiple of the config's ``eval_freq`` (step 0
+    Boundaries: at the first point at or past each multiple of the config's ``eval_every`` (step 0
     included) the training envs are reset with a seed from the run's seed and the boundary's index
     (the episode that was running is cut there, its last transition keeping done=False, so SAC
     bootstraps through it as for a time limit). ``moma.training.train`` evaluates and checkpoints
@@ -202,7 +202,7 @@ class OnlineLearner(Learner):
         env reset when one falls here, then the metrics since the last point (see the class)."""
         boundary = not end and self.step >= self._next_boundary
         if boundary:
-            self._next_boundary += self.config.eval_freq
+            self._next_boundary += self.config.eval_every
             self._boundaries += 1
             self._reset_envs()
         if boundary or end:
@@ -220,8 +220,8 @@ class OnlineLearner(Learner):
         from moma.training.driver import Schedule
 
         c = self.config
-        return Schedule(total=c.total_timesteps, eval_every=c.eval_freq, eval_episodes=c.eval_episodes,
-                        checkpoint_every=c.eval_freq, at_start=True, nominal=True)
+        return Schedule(total=c.steps, eval_every=c.eval_every, eval_episodes=c.eval_episodes,
+                        checkpoint_every=c.eval_every, at_start=True, nominal=True)
 
     def nominal_checkpoints(self) -> bool:
         return True
@@ -267,7 +267,7 @@ class OnlineLearner(Learner):
             self.extra.load_state_dict(state["extra"])
         self._boundaries = int(state["boundaries"])
         # checkpoints from before boundaries lived in learn() fell on the config's boundaries only
-        self._next_boundary = int(state.get("next_boundary", self._boundaries * self.config.eval_freq))
+        self._next_boundary = int(state.get("next_boundary", self._boundaries * self.config.eval_every))
 
 
 class OffPolicyLearner(OnlineLearner):

@@ -116,7 +116,7 @@ class ImitationReplayBuffer(ReplayBuffer):
     labeler: the rewards (a ``Labeler``), e.g. ``moma.algorithms.sqil.SQILLabels()``.
     sampling: "standard" (uniform over expert and learner rows) or "balanced" (exactly
         ``round(expert_fraction * batch_size)`` expert rows per batch, the rest learner rows).
-    round_length: environment steps per round (AdRIL's f_update_freq); None: a single round.
+    round_length: environment steps per round (AdRIL's f_update_every); None: a single round.
     seed: the buffer's generator (sampling, and a labeler's random numbers).
     """
 
@@ -146,7 +146,7 @@ class ImitationReplayBuffer(ReplayBuffer):
         if sampling not in SAMPLINGS:
             raise ConfigError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
         if round_length is not None and round_length < 1:
-            raise ConfigError(f"round_length (f_update_freq) must be at least 1, got {round_length}")
+            raise ConfigError(f"round_length (f_update_every) must be at least 1, got {round_length}")
         if len(expert) == 0:
             raise DataError("ImitationReplayBuffer: no expert transitions")
         self.expert = ExpertRows(

@@ -93,7 +93,7 @@ def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, expert: ExpertRows,
     labeler=labeler, ...)``: ``ImitationReplayBuffer`` or a subclass of it (``buffer_kwargs``: the
     subclass's own arguments), sampling as ``cfg`` says, relabelled every ``round_length`` steps.
     A new imitation reward is a new ``labeler``. The linear learning rate runs over
-    ``cfg.total_timesteps`` (or restarts every ``cfg.restart_every``) of the model's steps. ``device``: a resolved ``torch.device`` (``moma.nets.resolve_device``)."""
+    ``cfg.steps`` (or restarts every ``cfg.restart_every``) of the model's steps. ``device``: a resolved ``torch.device`` (``moma.nets.resolve_device``)."""
     from stable_baselines3 import DQN, SAC
 
     if not (isinstance(buffer_class, type) and issubclass(buffer_class, ImitationReplayBuffer)):
@@ -105,19 +105,19 @@ def make_offpolicy_learner(env_id: str, cfg: Any, seed: int, expert: ExpertRows,
     kwargs = dict(replay_buffer_class=buffer_class, replay_buffer_kwargs=dict(buffer_kwargs, seed=seed), seed=seed, device=device, verbose=0)
 
     def schedule(initial: float):
-        return LinearSchedule(initial, cfg.total_timesteps, cfg.restart_every) if cfg.lr_schedule == "linear" else initial
+        return LinearSchedule(initial, cfg.steps, cfg.restart_every) if cfg.lr_schedule == "linear" else initial
 
     if discrete:
-        lr = schedule(cfg.dqn_learning_rate)
+        lr = schedule(cfg.dqn_lr)
         model = DQN(
             boltzmann_dqn_policy(cfg.temperature), env, learning_rate=lr, buffer_size=cfg.buffer_size,
             learning_starts=cfg.dqn_learning_starts, batch_size=cfg.dqn_batch_size, gamma=cfg.dqn_gamma,
             train_freq=cfg.dqn_train_freq, target_update_interval=cfg.dqn_target_update_interval,
             exploration_initial_eps=0.0, exploration_final_eps=0.0,
-            policy_kwargs=dict(net_arch=list(cfg.discrete_hidden)), **kwargs,
+            policy_kwargs=dict(net_arch=list(cfg.hidden_discrete)), **kwargs,
         )
     else:
-        lr = schedule(cfg.learning_rate)
+        lr = schedule(cfg.lr)
         model = SAC(
             "MlpPolicy", env, learning_rate=lr, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
             batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq,

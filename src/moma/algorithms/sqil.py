@@ -5,7 +5,7 @@ labelled 1, beside the learner's, labelled 0 (``SQILLabels``), with balanced sam
 every batch from the expert rows. Only the buffer's rewards change; SB3 trains.
 
     moma train sqil --env HalfCheetahBulletEnv-v0 \\
-        --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajs 5
+        --demos ../shared/data/paper-experts/HalfCheetahBulletEnv-v0/demos.npz --trusted --n-trajectories 5
 """
 
 from __future__ import annotations

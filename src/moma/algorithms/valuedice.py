@@ -52,9 +52,9 @@ class Settings:
     batch_size: int = field(256, "expert minibatch (released code)")
     gamma: float = field(0.99, "discount (released code)")
     lr_nu: float = field(1e-3, "nu learning rate (released code)")
-    lr_pi: float = field(1e-5, "actor learning rate (released code)")
+    lr: float = field(1e-5, "actor learning rate (released code)")
     gp_weight: float = field(10.0, "nu gradient-penalty weight (released code: nu_reg)")
-    grad_target: float = field(1.0, "target norm of nu's gradient on interpolates (released code)")
+    gp_target: float = field(1.0, "target norm of nu's gradient on interpolates (released code)")
     ortho_weight: float = field(1e-4, "actor orthogonal regularisation (released code)")
     init_states: str = field("all", "initial states: 'all' expert states (released code) or 'first' of each trajectory", choices=("all", "first"))
     hidden: tuple[int, ...] = field((256, 256), "hidden sizes, continuous actions (released code)")
@@ -107,7 +107,7 @@ class ValueDICEStack(O.OfflineStack):
         self.pi = O.StackedMLP((d, *self.hidden, out), gens, init="orthogonal", zero_bias=True)
         self.nu = O.StackedMLP((d + 1 + k, *self.hidden, 1), gens, init="orthogonal", last_bias=False, zero_bias=True)
         self.pi_params, self.nu_params = self.pi.parameters(), self.nu.parameters()
-        self.opt_pi = O.make_adam(self.pi_params, cfg.lr_pi)
+        self.opt_pi = O.make_adam(self.pi_params, cfg.lr)
         self.opt_nu = O.make_adam(self.nu_params, cfg.lr_nu)
         self.random = O.StackedRandomness(self.seeds)
 
@@ -158,7 +158,7 @@ class ValueDICEStack(O.OfflineStack):
         shuffled = torch.gather(next_in.detach(), 1, batch["perm"].unsqueeze(-1).expand_as(next_in))
         alpha = batch["alpha"]
         inter = alpha * expert_in + (1 - alpha) * shuffled
-        gp, m_gp = gradient_norm_penalty(self.nu.input_gradient(inter), cfg.grad_target, cfg.gp_weight)
+        gp, m_gp = gradient_norm_penalty(self.nu.input_gradient(inter), cfg.gp_target, cfg.gp_weight)
         ortho, _ = orthogonal_penalty(self.pi.weights, cfg.ortho_weight, gram="rows")
         return j, gp, ortho, {**m, **m_gp}
 

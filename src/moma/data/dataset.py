@@ -136,7 +136,7 @@ class Dataset(Sequence[Trajectory]):
         return obs, acts
 
     def initial_obs(self) -> np.ndarray:
-        """s_0 of every trajectory: (n_trajs, *obs_shape)."""
+        """s_0 of every trajectory: (n_trajectories, *obs_shape)."""
         return np.stack([t.obs[0] for t in self._trajs])
 
     def transitions(self) -> Transitions:

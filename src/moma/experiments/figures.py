@@ -41,9 +41,9 @@ _QUICK = {
     "bc": {"steps": 5_000},
     "valuedice": {"steps": 5_000},
     "advil": {"steps": 5_000},
-    "gail": {"total_timesteps": 20_000, "eval_freq": 5_000},
-    "sqil": {"total_timesteps": 20_000, "eval_freq": 5_000},
-    "adril": {"total_timesteps": 20_000, "eval_freq": 5_000},
+    "gail": {"steps": 20_000, "eval_every": 5_000},
+    "sqil": {"steps": 20_000, "eval_every": 5_000},
+    "adril": {"steps": 20_000, "eval_every": 5_000},
     "dagger": {"rounds": 3},
     "daequil": {"rounds": 3},
 }

@@ -6,21 +6,23 @@ from typing import Any
 
 import numpy as np
 
+from moma.config import refuse_renamed
 from moma.data.dataset import Dataset
 from moma.rollout import run_episodes
 
 
+@refuse_renamed(n_trajs="n_trajectories")
 def collect_demos(
     expert: Any,
     env: Any,
-    n_trajs: int,
+    n_trajectories: int,
     seed: int = 0,
     n_envs: int | None = None,
     deterministic: bool = True,
     rng: np.random.Generator | None = None,
     progress=None,
 ) -> Dataset:
-    """Roll out ``expert`` for ``n_trajs`` episodes (episode k seeded ``seed + k``) into a Dataset.
+    """Roll out ``expert`` for ``n_trajectories`` episodes (episode k seeded ``seed + k``) into a Dataset.
 
     Each trajectory keeps its final observation, rewards, how it ended, its seed and return. An
     expert that reads the full state of a truncated environment (``EnvInfo.expert_obs``) is fed
@@ -33,7 +35,7 @@ def collect_demos(
     episodes = run_episodes(
         expert,
         env_id,
-        n_trajs,
+        n_trajectories,
         seed=seed,
         n_envs=n_envs,
         deterministic=deterministic,

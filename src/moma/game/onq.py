@@ -7,7 +7,7 @@ The on-policy Q game's payoff on round i's learner states s ~ d_{pi_i}:
 1. The discriminator's best response: f_i = argmax_f gap_i(pi_i, f), with a gradient penalty
    (target 0, weight 5: Tables 12 and 14) so that f stays smooth:  f_loss = -gap + penalty.
 2. The policy's follow-the-regularised-leader step on the losses of every round so far:
-   pi_loss = sum_i gap_i(pi, f_i) + bc_scale * l_BC(pi) (the BC term on the first round's expert
+   pi_loss = sum_i gap_i(pi, f_i) + bc_weight * l_BC(pi) (the BC term on the first round's expert
    data). The expert terms do not depend on pi; they are kept so that the logged loss is the gap.
 
 The rounds' discriminators are evaluated batched: their weights are stacked along a leading round
@@ -54,10 +54,10 @@ def ftrl_policy_loss(
     f_values_learner: torch.Tensor,
     f_values_expert: torch.Tensor,
     bc_loss: torch.Tensor,
-    bc_scale: float,
+    bc_weight: float,
     round_weights: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """The policy's FTRL loss: the weighted sum over rounds of the per-round gap, plus bc_scale * BC.
+    """The policy's FTRL loss: the weighted sum over rounds of the per-round gap, plus bc_weight * BC.
 
     f_values_learner: (rounds, batch) f_i(m(s, pi(s))) on a batch of round i's states (row i),
     differentiable in the policy. f_values_expert: (rounds, batch) f_i(m(s, pi_E(s))) at the same
@@ -74,7 +74,7 @@ def ftrl_policy_loss(
     learner_term = learner_means.sum()
     expert_term = expert_means.sum()
     gap = learner_term - expert_term
-    pi_loss = gap + bc_scale * bc_loss
+    pi_loss = gap + bc_weight * bc_loss
     return pi_loss, {
         "pi_loss": pi_loss.detach(),
         "pi_gap": gap.detach(),

@@ -236,8 +236,8 @@ class Learner(ABC, metaclass=_OwnRandomness):
     def learn(self: L, n: int, callbacks: Sequence[Callback] | Callback = (), progress: bool = False) -> L:
         """Train for ``n`` more steps (updates, environment steps or rounds: ``unit``). Returns self.
 
-        ``n`` decides how long, as in SB3's ``learn``; the config's length (``steps``, ``rounds``,
-        ``total_timesteps``) is the planned run, which ``moma.train`` runs by default and which a
+        ``n`` decides how long, as in SB3's ``learn``; the config's length (``steps``; ``rounds`` for the
+        interactive learners) is the planned run, which ``moma.train`` runs by default and which a
         schedule that needs a horizon reads. Each learner's docstring says how its steps are
         counted. A callback returning True at a point, or the learner deciding to stop, ends it early."""
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:

@@ -246,12 +246,17 @@ class RunFolder:
         """Record the run's resolved config. On a resume it is checked against the config the run
         started with: a field whose value differs (a default changed since) is a ``ConfigError``,
         since the resumed run would mix two configs; a field that is new since the run started
-        takes its default, with a warning in the run's log. A config.json that cannot be read
-        (cut short, or not moma's) is a ``DataError`` saying so."""
+        takes its default, with a warning in the run's log. A field the run started under a name
+        ``moma.config.VOCABULARY`` has replaced since is compared under its new name (and written
+        under it). A config.json that cannot be read (cut short, or not moma's) is a ``DataError``
+        saying so."""
+        from moma.config import saved_under_new_names
+
         path = self.run_dir / CONFIG
         current = as_json(dict(config))
         if self.resumed and path.exists():
-            started = _started_config(path)
+            owner = self.run_info.get("algorithm") or dict(about or {}).get("learner")
+            started = saved_under_new_names(_started_config(path), current, owner)
             changed = {k: (started[k], current[k]) for k in started.keys() & current.keys() if started[k] != current[k]}
             if changed:
                 detail = "; ".join(f"{k}: {old!r} then, {new!r} now" for k, (old, new) in sorted(changed.items()))
