@@ -32,7 +32,7 @@ CASES = {
     "GAIL": ("Pendulum-v1", "demos", dict(steps=256, n_envs=1, n_steps=128, eval_every=128, eval_episodes=1), 256),
     "SQIL": ("Pendulum-v1", "demos", SAC, 300),
     "AdRIL": ("Pendulum-v1", "demos", dict(SAC, f_update_every=100, restart_every=100), 300),
-    "DAgger": ("CartPole-v1", "expert", dict(rounds=2, trajs_per_round=1, steps=50, eval_episodes=1), 2),
+    "DAgger": ("CartPole-v1", "expert", dict(rounds=2, trajs_per_round=1, updates_per_round=50, eval_episodes=1), 2),
     "DAeQuIL": ("CartPole-v1", "expert", dict(rounds=2, trajs_per_round=1, updates_per_round=30, f_updates_per_round=20, eval_episodes=1), 2),
 }
 
