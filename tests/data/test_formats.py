@@ -346,3 +346,23 @@ def test_an_unknown_env_id_in_the_header_warns_naming_it(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         load_demos(save_demos(cartpole_like(), tmp_path / "known.npz"))  # CartPole-v1: no warning
+
+
+def test_a_minari_import_keeps_the_seeds_and_the_metadata_its_export_wrote(tmp_path, monkeypatch):
+    pytest.importorskip("minari")
+    pytest.importorskip("h5py")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    from moma.data.minari_io import export_minari
+
+    d = cartpole_like(n=3)
+    d = Dataset([t.replace(rewards=np.ones(len(t)), meta={"seed": 40 + i} if i != 1 else {}) for i, t in enumerate(d)],
+                env_id="CartPole-v1", source="cartpole.npz")
+    export_minari(d, "moma/seeds-v0", "CartPole-v1", author="Ada", author_email="ada@example.org")
+    e = load_demos("minari:moma/seeds-v0")
+    assert [t.meta.get("seed") for t in e] == [40, None, 42]
+    assert {k: e.meta[k] for k in ("format", "minari_id", "author", "author_email", "algorithm_name", "description")} == {
+        "format": "minari", "minari_id": "moma/seeds-v0", "author": ["Ada"], "author_email": ["ada@example.org"],
+        "algorithm_name": "moma", "description": "exported by moma from cartpole.npz"}
+    monkeypatch.setenv("MOMA_MAX_READ_BYTES", "100")  # the episodes need more than 100 bytes
+    with pytest.raises(DataError, match=r"^minari:moma/seeds-v0: its 3 episodes of \d+ steps in all \(as its metadata counts them\) would need \d+ bytes, more than moma reads from one file \(100 bytes\).*MOMA_MAX_READ_BYTES"):
+        load_demos("minari:moma/seeds-v0")

@@ -31,14 +31,14 @@ import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from moma.data.dataset import Dataset
 from moma.data.trajectory import Trajectory
 from moma.errors import ConfigError, DataError
-from moma.files import ZIP_ERRORS, check_member_size, open_regular, open_zip, sha256_hex
+from moma.files import ZIP_ERRORS, ReadBudget, check_member_size, check_zip_budget, open_regular, open_zip, sha256_hex
 from moma.io import atomic_save_npz
 
 FORMAT_NAME = "moma-demos"
@@ -107,30 +107,42 @@ def load_demos(
     else:
         path = Path(path)
         with open_regular(path, expected="a .npz file (or 'minari:<dataset id>')") as handle:
-            with open_zip(handle, path, "a .npz archive") as zf:
-                members = {name[: -len(".npy")]: name for name in zf.namelist() if name.endswith(".npy")}
-                if _FORMAT_KEY in members:
-                    dataset = _read_moma(zf, members, path)
-                elif "num_trajs" not in members:
-                    raise DataError(
-                        f"{path}: not a demonstration file: expected moma's format (key '{_FORMAT_KEY}') or the "
-                        f"paper's (key 'num_trajs'), found keys {sorted(members)[:8]}"
-                    )
-                elif trusted is not True and pin is None:
-                    raise DataError(f"{path}: this is the paper's demonstration format, which stores pickled Python objects; {_HOW_TO_TRUST}")
-                else:
-                    dataset = None
-            if dataset is None:
-                handle.seek(0)
-                source = handle if trusted is True else io.BytesIO(_pinned_bytes(handle, path, pin))
-                with _open_npz(source, path, allow_pickle=True) as archive:
-                    dataset = _read_paper(archive, path)
+            dataset = read_demos(handle, path, trusted=trusted)
     if env_id is not None:
         from moma.envs import env_spaces
 
         observation_space, action_space = env_spaces(env_id)
         dataset.check_spaces(observation_space, action_space)
     return dataset
+
+
+def read_demos(handle: BinaryIO, name: str | os.PathLike, trusted: bool | str = False, budget: ReadBudget | None = None,
+               paper_refusal: str | None = None) -> Dataset:
+    """Demonstrations from an opened, seekable ``.npz`` (a file, or a zip member read into memory),
+    ``name`` naming it in errors and in the trajectories' ``source``. What the arrays need is
+    charged to ``budget`` (a fresh ``moma.files.ReadBudget`` when not given) before they are read.
+    ``paper_refusal``, when given, is why the paper's format cannot be read here (trusted or not)."""
+    pin = _pinned_digest(trusted)
+    path = Path(name) if not isinstance(name, Path) else name
+    budget = ReadBudget(name) if budget is None else budget
+    with open_zip(handle, name, "a .npz archive") as zf:
+        members = {member[: -len(".npy")]: member for member in zf.namelist() if member.endswith(".npy")}
+        if _FORMAT_KEY in members:
+            return _read_moma(zf, members, path, budget)
+        if "num_trajs" not in members:
+            raise DataError(
+                f"{name}: not a demonstration file: expected moma's format (key '{_FORMAT_KEY}') or the "
+                f"paper's (key 'num_trajs'), found keys {sorted(members)[:8]}"
+            )
+        if paper_refusal is not None:
+            raise DataError(f"{name}: this is the paper's demonstration format, which stores pickled Python objects; {paper_refusal}")
+        if trusted is not True and pin is None:
+            raise DataError(f"{name}: this is the paper's demonstration format, which stores pickled Python objects; {_HOW_TO_TRUST}")
+        check_zip_budget(zf, name, budget)  # np.load inflates each member whole
+    handle.seek(0)
+    source = handle if trusted is True else io.BytesIO(_pinned_bytes(handle, path, pin))
+    with _open_npz(source, path, allow_pickle=True) as archive:
+        return _read_paper(archive, path)
 
 
 def _pinned_digest(trusted: bool | str) -> str | None:
@@ -218,12 +230,15 @@ class _Declared:
     offset: int
 
 
-def _declared(zf: zipfile.ZipFile, members: dict[str, str], path: Path, name: str) -> _Declared:
+def _declared(zf: zipfile.ZipFile, members: dict[str, str], path: Path, name: str, budget: ReadBudget) -> _Declared:
     """Parse a field's header and check its type and shape, and that the size it declares is the
-    size the member holds (which ``check_member_size`` ties to the file's), allocating nothing."""
+    size the member holds (which ``check_member_size`` ties to the file's), allocating nothing;
+    what reading it will allocate is charged to ``budget`` (a JSON text, what parsing it takes too)."""
     if name not in members:
         raise DataError(f"{path}: field '{name}' is missing")
-    info = check_member_size(zf, path, members[name])
+    info = check_member_size(zf, path, members[name], budget=budget)
+    if name in _JSON_FIELDS:
+        budget.take(info.file_size * (_JSON_EXPANSION - 1), f"parsing field '{name}' (JSON)")
     kinds, ndim = _FIELDS[name]
     try:
         with zf.open(info) as f:
@@ -263,12 +278,15 @@ def _load(zf: zipfile.ZipFile, path: Path, field: _Declared) -> np.ndarray:
     return np.frombuffer(data, dtype=field.dtype).reshape(field.shape, order="F" if field.fortran else "C")
 
 
-def _read_field(zf: zipfile.ZipFile, members: dict[str, str], path: Path, name: str) -> np.ndarray:
-    return _load(zf, path, _declared(zf, members, path, name))
+# Fields holding JSON text, and how many times its bytes (4 per character) parsing may take at
+# most: an empty object, 3 characters with its comma (12 bytes), is a 64-byte dict.
+_JSON_FIELDS = ("header", "meta")
+_JSON_EXPANSION = 8
 
 
-def _json_field(zf, members, path: Path, name: str, expected: type):
-    text = str(_read_field(zf, members, path, name))
+def _json_field(zf, path: Path, field: _Declared, expected: type):
+    name = field.name
+    text = str(_load(zf, path, field))
     try:
         value = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as err:
@@ -285,35 +303,38 @@ def _json_type(value) -> str:
     return {dict: "an object", list: "a list", str: "a string", bool: "a boolean", type(None): "null"}.get(type(value), "a number")
 
 
-def _read_moma(zf: zipfile.ZipFile, members: dict[str, str], path: Path) -> Dataset:
-    name = str(_read_field(zf, members, path, _FORMAT_KEY))
+def _read_moma(zf: zipfile.ZipFile, members: dict[str, str], path: Path, budget: ReadBudget) -> Dataset:
+    fields = {key: _declared(zf, members, path, key, budget) for key in (_FORMAT_KEY, "format_version")}
+    name = str(_load(zf, path, fields[_FORMAT_KEY]))
     if name != FORMAT_NAME:
         raise DataError(f"{path}: field '{_FORMAT_KEY}' is {name[:40]!r}, expected {FORMAT_NAME!r}")
-    version = int(_read_field(zf, members, path, "format_version"))
+    version = int(_load(zf, path, fields["format_version"]))
     if version != FORMAT_VERSION:
         raise DataError(
             f"{path}: field 'format_version' is {version}, this moma reads version {FORMAT_VERSION}"
             + (" (written by a newer moma: upgrade)" if version > FORMAT_VERSION else "")
         )
-    header = _json_field(zf, members, path, "header", dict)
+    # every other header before any data: what the data implies in all is charged before it is read
+    fields.update((key, _declared(zf, members, path, key, budget)) for key in _FIELDS if key not in fields)
+    header = _json_field(zf, path, fields["header"], dict)
     env_id, dataset_meta = header.get("env_id"), header.get("meta")
     if env_id is not None and not isinstance(env_id, str):
         raise DataError(f"{path}: field 'header': 'env_id' must be a string or null, got {_json_type(env_id)}")
     if dataset_meta is not None and not isinstance(dataset_meta, dict):
         raise DataError(f"{path}: field 'header': 'meta' must be an object or null, got {_json_type(dataset_meta)}")
-    metas = _json_field(zf, members, path, "meta", list)
+    metas = _json_field(zf, path, fields["meta"], list)
 
-    lengths = _read_field(zf, members, path, "lengths").astype(np.int64)
+    lengths = _load(zf, path, fields["lengths"]).astype(np.int64)
     n = len(lengths)
     if n == 0:
         raise DataError(f"{path}: field 'lengths' is empty: a dataset needs at least one trajectory")
-    small = {key: _read_field(zf, members, path, key) for key in ("obs_lengths", "has_rewards", "terminated", "truncated")}
+    small = {key: _load(zf, path, fields[key]) for key in ("obs_lengths", "has_rewards", "terminated", "truncated")}
     small["meta"] = metas
     for key, arr in small.items():
         if len(arr) != n:
             raise DataError(f"{path}: field '{key}' has {len(arr)} entries for {n} trajectories")
     obs_len = small["obs_lengths"].astype(np.int64)
-    big = {key: _declared(zf, members, path, key) for key in ("obs", "acts", "rewards")}
+    big = {key: fields[key] for key in ("obs", "acts", "rewards")}
     if lengths.min() < 1:
         i = int(np.argmin(lengths))
         raise DataError(f"{path}, trajectory {i}: field 'lengths' is {int(lengths[i])}, expected at least 1 step")

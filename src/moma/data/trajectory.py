@@ -29,6 +29,11 @@ def _where(source: str | None, index: int | None) -> str:
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
+    base = array
+    while isinstance(base, np.ndarray):
+        base = base.base
+    if isinstance(base, bytes) and not array.flags.writeable:
+        return array  # a view of immutable bytes (a file's data, as loaded): nothing can change it, no copy needed
     array = np.array(array, copy=True)
     array.setflags(write=False)
     return array
@@ -40,7 +45,8 @@ class Trajectory:
 
     Shapes: ``obs`` (T + 1, *obs_shape) when the final observation is known, else (T, *obs_shape);
     ``acts`` (T, *act_shape) for continuous actions or (T,) integers for discrete ones;
-    ``rewards`` (T,) or None. Arrays are copied and made read-only.
+    ``rewards`` (T,) or None. Arrays are copied and made read-only (a read-only view of immutable
+    ``bytes``, as ``load_demos`` gives, is kept as it is: a file's data is not held twice).
     """
 
     obs: np.ndarray

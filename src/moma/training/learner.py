@@ -333,7 +333,7 @@ class Learner(ABC, metaclass=_OwnRandomness):
         from moma.training.state import load_state_bytes
 
         path = Path(path)
-        meta, state, saved_demos = read_learner_file(path)
+        meta, state, saved_demos = read_learner_file(path, with_demos=demos is None)
         target = resolve_learner_class(meta["learner"], path)
         if cls is not Learner and not issubclass(target, cls):
             raise DataError(f"{path}: holds a {meta['name']} learner, not {cls.name}; load it with {target.__name__}.load")
@@ -354,40 +354,52 @@ class Learner(ABC, metaclass=_OwnRandomness):
         return f"{type(self).__name__}(env={self.env_id!r}, seed={self.seed}, step={self.step} {self.unit})"
 
 
-def read_learner_file(path: Path) -> tuple[dict, bytes, Any]:
-    """(learner.json, state.pt's bytes, the Dataset or None) of a saved learner, checked."""
-    from moma.files import read_all
+#: learner.json holds names, numbers and a config: far less than this.
+LEARNER_JSON_LIMIT = 16 << 20
 
-    data = read_all(path, "saved learner", "a learner saved by Learner.save")
-    try:
-        with zipfile.ZipFile(io.BytesIO(data)) as zf:
-            names = set(zf.namelist())
-            missing = {"learner.json", "state.pt"} - names
-            if missing:
-                raise DataError(f"{path}: not a saved moma learner (no {', '.join(sorted(missing))} inside)")
-            meta = json.loads(zf.read("learner.json"))
-            state = zf.read("state.pt")
-            demos_bytes = zf.read("demos.npz") if "demos.npz" in names else None
-    except zipfile.BadZipFile:
-        raise DataError(f"{path}: not a saved moma learner (not a zip file)") from None
-    except json.JSONDecodeError as err:
-        raise DataError(f"{path}: learner.json is not valid JSON ({err})") from None
+
+def read_learner_file(path: Path, with_demos: bool = True) -> tuple[dict, bytes, Any]:
+    """(learner.json, state.pt's bytes, the Dataset or None) of a saved learner, checked.
+
+    Every member is read within one ``moma.files.ReadBudget`` for the file (learner.json within
+    ``LEARNER_JSON_LIMIT``), the embedded demonstrations' arrays included; ``with_demos=False``
+    leaves them unread (None)."""
+    from moma.files import ReadBudget, check_torch_bytes, open_regular, open_zip, read_member
+
+    expected = "a learner saved by Learner.save"
+    budget = ReadBudget(path)
+    with open_regular(path, "saved learner", expected) as handle, open_zip(handle, path, f"a saved moma learner ({expected})") as zf:
+        names = set(zf.namelist())
+        missing = {"learner.json", "state.pt"} - names
+        if missing:
+            raise DataError(f"{path}: not a saved moma learner (no {', '.join(sorted(missing))} inside)")
+        raw = read_member(zf, path, "learner.json", limit=LEARNER_JSON_LIMIT, budget=budget)
+        try:
+            meta = json.loads(raw)
+        except (ValueError, RecursionError) as err:
+            raise DataError(f"{path}: learner.json is not valid JSON ({str(err)[:80]})") from None
+        _check_learner_json(meta, path)
+        state = read_member(zf, path, "state.pt", budget=budget)
+        check_torch_bytes(state, f"{path}: state.pt", budget)
+        demos_bytes = read_member(zf, path, "demos.npz", budget=budget) if with_demos and "demos.npz" in names else None
+    demos = None
+    if demos_bytes is not None:
+        from moma.data.formats import read_demos
+
+        demos = read_demos(io.BytesIO(demos_bytes), f"{path}: demos.npz", budget=budget,
+                           paper_refusal="a saved learner's demonstrations are in moma's format (Learner.save writes them so); "
+                                         "give the demonstrations again: load(path, demos=FILE)")
+    return meta, state, demos
+
+
+def _check_learner_json(meta: Any, path: Path) -> None:
     if not isinstance(meta, dict) or meta.get("format") != LEARNER_FORMAT:
         raise DataError(f"{path}: learner.json: expected format {LEARNER_FORMAT!r}")
     if meta.get("format_version") != LEARNER_FORMAT_VERSION:
         raise DataError(f"{path}: learner.json: format_version {meta.get('format_version')!r}, this moma reads {LEARNER_FORMAT_VERSION}")
     for key, kind in (("learner", str), ("env_id", str), ("seed", int), ("config", dict), ("name", str)):
         if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
-            raise DataError(f"{path}: learner.json: field {key!r} must be a {kind.__name__}, got {meta.get(key)!r}")
-    demos = None
-    if demos_bytes is not None:
-        from moma.data import load_demos
-
-        with tempfile.TemporaryDirectory() as tmp:
-            file = Path(tmp) / "demos.npz"
-            file.write_bytes(demos_bytes)
-            demos = load_demos(file)
-    return meta, state, demos
+            raise DataError(f"{path}: learner.json: field {key!r} must be a {kind.__name__}, got {str(meta.get(key))[:80]!r}")
 
 
 def resolve_learner_class(target: str, path: Path) -> type[Learner]:
