@@ -99,18 +99,20 @@ class ReadBudget:
     def __init__(self, path: str | os.PathLike, limit: int | None = None):
         self.path, self.limit, self.used = path, max_read_bytes() if limit is None else int(limit), 0
 
-    def take(self, nbytes: int, what: str) -> None:
+    def take(self, nbytes: int, what: str, where: str | os.PathLike | None = None) -> None:
+        """Charge ``nbytes`` for ``what`` (of ``where``, a part of the file; the file by default)."""
+        where = self.path if where is None else where
         total = self.used + int(nbytes)
         if total > self.limit:
             raise DataError(
-                f"{self.path}: {what} would need {_gb(int(nbytes))}"
+                f"{where}: {what} would need {_gb(int(nbytes))}"
                 + (f" ({_gb(total)} for the file)" if self.used else "")
                 + f", more than moma reads from one file ({_gb(self.limit)}); if the file is genuine, "
                 f"raise the limit with the environment variable {MAX_READ_ENV}=<bytes>"
             )
         available = _available_memory() if nbytes > 64 << 20 else None
         if available is not None and total > available:
-            raise DataError(f"{self.path}: {what} would need {_gb(total)}, more than this machine's available memory "
+            raise DataError(f"{where}: {what} would need {_gb(total)}, more than this machine's available memory "
                             f"({_gb(available)}); free memory or use a machine with more")
         self.used = total
 
@@ -197,7 +199,7 @@ def check_member_size(zf: zipfile.ZipFile, path: str | os.PathLike, name: str, l
         )
     if limit is not None and info.file_size > limit:
         raise DataError(f"{path}: member '{name}' is {info.file_size} bytes, expected at most {limit}")
-    (ReadBudget(path) if budget is None else budget).take(info.file_size, f"member '{name}'")
+    (ReadBudget(path) if budget is None else budget).take(info.file_size, f"member '{name}'", where=path)
     return info
 
 
