@@ -113,6 +113,11 @@ class BCStack(O.OfflineStack):
         policy.eval()
         return policy
 
+    def named_parameters(self):
+        yield from super().named_parameters()
+        if self.gaussian:
+            yield "log_std", self.log_std
+
     def policy_state(self, k: int) -> dict[str, Any]:
         return {**super().policy_state(k), "log_std": None if not self.gaussian else self.log_std[k].detach().clone()}
 

@@ -30,6 +30,7 @@ from moma.config import field
 from moma.errors import ConfigError
 from moma.experts.interactive import ExpertLabeler, InteractiveExpert, as_interactive_expert, resolve_expert  # noqa: F401
 from moma.rollout import collect_round
+from moma.training.finite import check_finite
 from moma.training.learner import Learner
 
 
@@ -176,6 +177,7 @@ class InteractiveLearner(Learner):
                 self.aggregate.add(data)
                 t1 = time.time()
                 metrics = self.core.update(self.aggregate, r)
+                check_finite(self.name, f"in round {r}", metrics, self.core.policy.named_parameters())
                 row = {**metrics, "rollout_return": float(np.mean(data.returns)), "round_samples": float(len(data)),
                        "aggregate_samples": float(self.aggregate.n_samples), "beta": float(beta),
                        "time/rollout_s": t1 - t0, "time/update_s": time.time() - t1}

@@ -13,12 +13,13 @@ Speed comes from overhead, not arithmetic, for MLPs this small on a CPU, so:
   alone does, so the stacked results equal separate runs (tests/algorithms/test_offline.py);
 - losses are summed over the S networks (their gradients do not mix), Adam is elementwise
   (``foreach``), and gradient-norm clipping is per network;
-- metrics stay tensors and are synchronised once per chunk of ``log_every`` updates.
+- metrics stay tensors and are synchronised once per chunk of ``log_every`` updates, when they and
+  the weights are checked to be finite (``moma.training.finite``: a NaN stops training there).
 
 ``fit(learner, ...)`` runs any learner that provides ``draw(generator, chunk)`` (its randomness
 for ``chunk`` updates), ``update(step, batch)`` (one update of all S networks, returning a dict
 of (S,) metric tensors), ``policy(k)`` (a ``MomaPolicy`` for network k), ``state_dict()`` and
-``load_state_dict()``.
+``load_state_dict()``, and optionally ``named_parameters()`` (checked to be finite after each chunk).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, ClassVar, Sequence
+from typing import Any, Callable, ClassVar, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -37,6 +38,7 @@ from moma.config import field
 from moma.data import ActionScaler, Dataset, Normalizer, load_demos
 from moma.errors import ConfigError
 from moma.nets import StackedMLP, generator  # noqa: F401  (the offline learners' networks)
+from moma.training.finite import check_finite
 from moma.training.learner import CallbackList, Learner
 
 log = logging.getLogger(__name__)
@@ -276,6 +278,8 @@ def fit(
             step += chunk
             advance(chunk)
             means = {k: (v / chunk).numpy().astype(np.float64) for k, v in sums.items()}
+            check_finite(description, f"in the {chunk} updates up to update {step}", means,
+                         learner.named_parameters() if hasattr(learner, "named_parameters") else ())
             if on_chunk is not None and on_chunk(step, means):
                 break
     return step, time.time() - t0
@@ -333,6 +337,13 @@ class OfflineStack:
         for name in self.optimizers:
             load_adam_state(getattr(self, name), state[name])
         self.random.load_state_dict(state["random"])
+
+    def named_parameters(self) -> Iterator[tuple[str, torch.Tensor]]:
+        """(name, tensor) of every network's weights and biases, for the finiteness check."""
+        for name in self.nets:
+            net = getattr(self, name)
+            yield from ((f"{name}.weights[{i}]", w) for i, w in enumerate(net.weights))
+            yield from ((f"{name}.biases[{i}]", b) for i, b in enumerate(net.biases) if b is not None)
 
     def policy_state(self, k: int) -> dict[str, Any]:
         return {"weights": [w[k].detach().clone() for w in self.pi.weights],
@@ -420,6 +431,7 @@ class OfflineLearner(Learner):
                 self._pending = None
                 means = {k: float((v / chunk).numpy().astype(np.float64)[0]) for k, v in self._sums.items()}
                 self._sums = {}
+                check_finite(self.name, f"in the {chunk} updates up to update {self._step}", means, self.core.named_parameters())
                 self.last_metrics = means
                 collapsed = self._watch(means)
                 if callbacks.on_point(self, self._step, means) or collapsed:
