@@ -347,7 +347,14 @@ class Learner(ABC, metaclass=_OwnRandomness):
             expert = meta["expert"]
         learner = target(meta["env_id"], demos=demos if demos is not None else saved_demos, expert=expert,
                          config=config, seed=int(meta["seed"]))
-        learner.load_state_dict(load_state_bytes(state, f"{path}: state.pt"))
+        try:
+            learner.load_state_dict(load_state_bytes(state, f"{path}: state.pt"))
+        except (KeyError, IndexError, TypeError, ValueError, AttributeError, RuntimeError) as err:
+            if isinstance(err, DataError):
+                raise
+            reason = str(err).splitlines()[0] if str(err) else ""
+            raise DataError(f"{path}: state.pt does not fit a {meta['name']} learner of this config "
+                            f"({type(err).__name__}: {reason[:200]}); save the learner again") from None
         return learner
 
     def __repr__(self) -> str:
