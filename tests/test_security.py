@@ -184,3 +184,24 @@ def test_weights_are_loaded_without_unpickling(tmp_path, marker):
     _zip_with(sb3_zip, members)
     with pytest.raises(DataError, match=r"model.zip: member 'policy.pth' is not a plain state dict"):
         load_expert(sb3_zip, "CartPole-v1")
+
+
+def test_a_learner_zip_with_pickled_demos_is_refused_naming_the_zip(tmp_path, marker):
+    """A saved learner whose demos.npz is in the paper's pickled format: refused without
+    unpickling, the error naming the zip (not a temporary file) and what to do; with the
+    demonstrations given again it loads, the embedded ones unread."""
+    from moma.algorithms.bc import BC
+    from moma.data import Dataset, Trajectory
+
+    rng = np.random.default_rng(0)
+    demos = Dataset([Trajectory(obs=rng.normal(size=(6, 3)).astype(np.float32), acts=rng.uniform(-1, 1, (5, 1)), truncated=True)
+                     for _ in range(2)], env_id="Pendulum-v1")
+    saved = BC("Pendulum-v1", demos=demos, config=BC.Config(steps=2, log_every=1, progress=False, hidden=(4,)), seed=0).learn(2).save(tmp_path / "bc.zip")
+    with zipfile.ZipFile(saved) as zf:
+        members = {name: zf.read(name) for name in zf.namelist()}
+    members["demos.npz"] = _evil_paper_demos(tmp_path / "evil.npz", marker).read_bytes()
+    _zip_with(saved, members)
+    with pytest.raises(DataError, match=rf"^{saved}: demos.npz: this is the paper's demonstration format, which stores pickled Python objects; "
+                                        r"a saved learner's demonstrations are in moma's format .*load\(path, demos=FILE\)$"):
+        BC.load(saved)
+    assert BC.load(saved, demos=demos).step == 2

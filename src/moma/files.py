@@ -243,7 +243,7 @@ def read_weights(zf: zipfile.ZipFile, path: str | os.PathLike, name: str, budget
 
     budget = ReadBudget(path) if budget is None else budget
     data = read_member(zf, path, name, budget=budget)
-    check_torch_bytes(data, f"{path}: member '{name}'", budget)
+    check_zip_bytes(data, f"{path}: member '{name}'", budget)
     try:
         state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, KeyError, IndexError, TypeError, AttributeError, *ZIP_ERRORS) as err:
@@ -254,10 +254,11 @@ def read_weights(zf: zipfile.ZipFile, path: str | os.PathLike, name: str, budget
     return state
 
 
-def check_torch_bytes(data: bytes, name: str, budget: ReadBudget | None = None) -> None:
-    """Check what ``torch.load`` of ``data`` would inflate (torch's format is a zip, and torch
-    inflates deflated members too) against ``budget`` before it runs. Data that is not a zip is
-    left to ``torch.load`` to refuse (the legacy format holds no compressed parts)."""
+def check_zip_bytes(data: bytes, name: str | os.PathLike, budget: ReadBudget | None = None) -> None:
+    """Check what a reader that inflates the zip in ``data`` whole would allocate (``torch.load``:
+    torch's format is a zip, and torch inflates deflated members too; SB3's ``load`` of bytes)
+    against ``budget`` before it runs. Data that is not a zip is left to that reader to refuse
+    (torch's legacy format holds no compressed parts)."""
     try:
         zf = zipfile.ZipFile(io.BytesIO(data))
     except ZIP_ERRORS:

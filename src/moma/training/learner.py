@@ -371,7 +371,7 @@ def read_learner_file(path: Path, with_demos: bool = True) -> tuple[dict, bytes,
     Every member is read within one ``moma.files.ReadBudget`` for the file (learner.json within
     ``LEARNER_JSON_LIMIT``), the embedded demonstrations' arrays included; ``with_demos=False``
     leaves them unread (None)."""
-    from moma.files import ReadBudget, check_torch_bytes, open_regular, open_zip, read_member
+    from moma.files import ReadBudget, check_zip_bytes, open_regular, open_zip, read_member
 
     expected = "a learner saved by Learner.save"
     budget = ReadBudget(path)
@@ -387,7 +387,7 @@ def read_learner_file(path: Path, with_demos: bool = True) -> tuple[dict, bytes,
             raise DataError(f"{path}: learner.json is not valid JSON ({str(err)[:80]})") from None
         _check_learner_json(meta, path)
         state = read_member(zf, path, "state.pt", budget=budget)
-        check_torch_bytes(state, f"{path}: state.pt", budget)
+        check_zip_bytes(state, f"{path}: state.pt", budget)
         demos_bytes = read_member(zf, path, "demos.npz", budget=budget) if with_demos and "demos.npz" in names else None
     demos = None
     if demos_bytes is not None:

@@ -72,10 +72,10 @@ def save_state(path: str | os.PathLike, obj: Any) -> Path:
 
 def load_state_bytes(data: bytes, name: str) -> Any:
     """The state in ``data`` (named ``name`` in errors), what ``torch.load`` would inflate checked
-    first against what moma reads from one file (``moma.files.check_torch_bytes``)."""
-    from moma.files import check_torch_bytes
+    first against what moma reads from one file (``moma.files.check_zip_bytes``)."""
+    from moma.files import check_zip_bytes
 
-    check_torch_bytes(data, name)
+    check_zip_bytes(data, name)
     try:
         return from_safe(torch.load(io.BytesIO(data), map_location="cpu", weights_only=True))
     except Exception as err:
