@@ -205,3 +205,57 @@ def test_a_learner_zip_with_pickled_demos_is_refused_naming_the_zip(tmp_path, ma
                                         r"a saved learner's demonstrations are in moma's format .*load\(path, demos=FILE\)$"):
         BC.load(saved)
     assert BC.load(saved, demos=demos).step == 2
+
+
+def _pickled_state(marker) -> bytes:
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save({"step": 1, "payload": WritesMarker(marker)}, buffer)
+    return buffer.getvalue()
+
+
+def test_checkpoints_and_learner_state_are_loaded_without_unpickling(tmp_path, marker):
+    from moma.algorithms.bc import BC
+    from moma.data import Dataset, Trajectory
+    from moma.training.state import load_state
+
+    (tmp_path / "checkpoint.pt").write_bytes(_pickled_state(marker))
+    with pytest.raises(DataError, match=r"checkpoint.pt: not a state file moma can load without running code.*moma never unpickles checkpoints"):
+        load_state(tmp_path / "checkpoint.pt")
+    rng = np.random.default_rng(0)
+    demos = Dataset([Trajectory(obs=rng.normal(size=(6, 3)).astype(np.float32), acts=rng.uniform(-1, 1, (5, 1)), truncated=True)
+                     for _ in range(2)], env_id="Pendulum-v1")
+    saved = BC("Pendulum-v1", demos=demos, config=BC.Config(steps=2, log_every=1, progress=False, hidden=(4,)), seed=0).save(tmp_path / "bc.zip")
+    with zipfile.ZipFile(saved) as zf:
+        members = {name: zf.read(name) for name in zf.namelist()}
+    _zip_with(saved, {**members, "state.pt": _pickled_state(marker)})
+    with pytest.raises(DataError, match=rf"^{saved}: state.pt: not a state file moma can load without running code"):
+        BC.load(saved)
+
+
+def test_a_run_record_is_read_within_its_bound(tmp_path):
+    from moma.training.record import MAX_BYTES, read_record
+
+    (tmp_path / "record.json").write_bytes(b"{" + b" " * (MAX_BYTES + 10) + b"}")
+    with pytest.raises(DataError, match=rf"record.json: more than {MAX_BYTES} bytes, far more than a run record holds"):
+        read_record(tmp_path)
+
+
+def test_an_sb3_zip_whose_weights_inflate_past_the_cap_is_refused(tmp_path, marker, monkeypatch):
+    """policy.pth deflated to inflate to 300 MB: refused before it is inflated, as every zip
+    member moma reads (``moma.files.check_member_size``); ``check_zip_file`` is the same check for
+    SB3's own loader."""
+    from moma.experts import load_expert
+    from moma.files import check_zip_file
+    from tests.bombs import Member, write_zip
+
+    path = _sb3_zip_with_payloads(tmp_path, marker)
+    with zipfile.ZipFile(path) as zf:
+        members = [Member(name, zf.read(name)) for name in zf.namelist() if name != "policy.pth"]
+    write_zip(path, [*members, Member("policy.pth", b"", 300_000_000)])
+    monkeypatch.setenv("MOMA_MAX_READ_BYTES", "100M")
+    with pytest.raises(DataError, match=r"model.zip: member 'policy.pth' would need 0.30 GB.*MOMA_MAX_READ_BYTES"):
+        load_expert(path, "CartPole-v1")
+    with pytest.raises(DataError, match=r"model.zip: member 'policy.pth' would need 0.30 GB"):
+        check_zip_file(path, "an SB3 model zip")

@@ -140,6 +140,9 @@ def read_demos(handle: BinaryIO, name: str | os.PathLike, trusted: bool | str = 
             raise DataError(f"{name}: this is the paper's demonstration format, which stores pickled Python objects; {_HOW_TO_TRUST}")
         check_zip_budget(zf, name, budget)  # np.load inflates each member whole
     handle.seek(0)
+    if trusted is not True:  # read whole, to be hashed
+        budget.take(handle.seek(0, os.SEEK_END), "reading it whole")
+        handle.seek(0)
     source = handle if trusted is True else io.BytesIO(_pinned_bytes(handle, path, pin))
     with _open_npz(source, path, allow_pickle=True) as archive:
         return _read_paper(archive, path)
