@@ -71,3 +71,20 @@ def test_dagger_stops_in_the_round_that_diverged():
     learner = dagger.DAgger("moma/Forest-v0", config=cfg, seed=0)
     with pytest.raises(Diverged, match=r"^dagger: (\w+ is NaN|parameter \S+ holds \d+ non-finite values? of \d+) in round 0; training stopped there"):
         learner.learn(2)
+
+
+@pytest.mark.slow  # about 20 s: moma train runs a run
+def test_moma_train_records_the_divergence_in_the_run(tmp_path, capsys):
+    import json
+
+    from moma.cli import main
+    from moma.data import save_demos
+
+    save_demos(_demos(), tmp_path / "d.npz")
+    assert main(["train", "bc", "--env", "Pendulum-v1", "--demos", str(tmp_path / "d.npz"), "--lr", "1e30", "--steps", "50",
+                 "--log-every", "10", "--out", str(tmp_path / "out")]) == 1
+    assert "Diverged: bc: loss is NaN in the 10 updates up to update 10" in capsys.readouterr().err
+    (status,) = (tmp_path / "out").rglob("status.json")
+    recorded = json.loads(status.read_text())
+    assert recorded["state"] == "failed" and recorded["error"].startswith("Diverged: bc: loss is NaN in the 10 updates up to update 10")
+    assert not list((tmp_path / "out").rglob("checkpoint.pt"))
