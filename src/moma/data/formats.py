@@ -281,6 +281,32 @@ def _load(zf: zipfile.ZipFile, path: Path, field: _Declared) -> np.ndarray:
     return np.frombuffer(data, dtype=field.dtype).reshape(field.shape, order="F" if field.fortran else "C")
 
 
+def _load_rows(zf: zipfile.ZipFile, path: Path, field: _Declared, counts: list[int]) -> list[np.ndarray]:
+    """The field's rows in consecutive blocks of ``counts`` rows (one per trajectory), each block
+    read into bytes of its own: a trajectory then holds its own data, read once and never copied
+    (``Trajectory`` keeps a read-only view of bytes as it is), and dropping trajectories frees
+    theirs. A Fortran-ordered field is read whole and sliced."""
+    if field.fortran:
+        whole = _load(zf, path, field)
+        ends = np.cumsum([0, *counts])
+        return [whole[a:b] for a, b in zip(ends[:-1], ends[1:])]
+    row_shape = field.shape[1:]
+    row_bytes = math.prod(row_shape) * field.dtype.itemsize
+    blocks = []
+    try:
+        with zf.open(field.info) as f:
+            f.seek(field.offset)
+            for count in counts:
+                data = f.read(count * row_bytes)
+                if len(data) != count * row_bytes:
+                    raise DataError(f"{path}: field '{field.name}' is truncated: it ends inside trajectory {len(blocks)}")
+                blocks.append(np.frombuffer(data, dtype=field.dtype).reshape((count, *row_shape)))
+            f.read()  # to the end of the member, so that zipfile checks its CRC
+    except ZIP_ERRORS as err:
+        raise DataError(f"{path}: field '{field.name}' is truncated or corrupt ({err})") from None
+    return blocks
+
+
 # Fields holding JSON text, and how many times its bytes (4 per character) parsing may take at
 # most: an empty object, 3 characters with its comma (12 bytes), is a 64-byte dict.
 _JSON_FIELDS = ("header", "meta")
@@ -353,23 +379,24 @@ def _read_moma(zf: zipfile.ZipFile, members: dict[str, str], path: Path, budget:
     for key, total in (("obs", n_obs), ("acts", steps), ("rewards", steps)):
         if big[key].shape[0] != total:
             raise DataError(f"{path}: field '{key}' has {big[key].shape[0]} rows, the lengths say {total}")
-    obs, acts, rewards = (_load(zf, path, big[key]) for key in ("obs", "acts", "rewards"))
     has_rewards, terminated, truncated = small["has_rewards"], small["terminated"], small["truncated"]
-    if env_id is not None:
-        _warn_if_unknown(env_id, path)
-    obs_off = np.concatenate([[0], np.cumsum(obs_len)])
-    act_off = np.concatenate([[0], np.cumsum(lengths)])
-    trajs = []
     for i in range(n):
         if not isinstance(metas[i], dict):
             raise DataError(f"{path}, trajectory {i}: field 'meta': expected a JSON object, got {_json_type(metas[i])}")
+    if env_id is not None:
+        _warn_if_unknown(env_id, path)
+    obs = _load_rows(zf, path, big["obs"], [int(x) for x in obs_len])
+    acts = _load_rows(zf, path, big["acts"], [int(x) for x in lengths])
+    rewards = _load_rows(zf, path, big["rewards"], [int(x) for x in lengths])
+    trajs = []
+    for i in range(n):
         meta = dict(metas[i])
         meta["source"], meta["index"] = str(path), i
         trajs.append(
             Trajectory(
-                obs=obs[obs_off[i] : obs_off[i + 1]],
-                acts=acts[act_off[i] : act_off[i + 1]],
-                rewards=rewards[act_off[i] : act_off[i + 1]] if has_rewards[i] else None,
+                obs=obs[i],
+                acts=acts[i],
+                rewards=rewards[i] if has_rewards[i] else None,
                 terminated=bool(terminated[i]),
                 truncated=bool(truncated[i]),
                 meta=meta,
