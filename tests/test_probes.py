@@ -2,8 +2,9 @@
 line naming the file, with memory bounded, so that a change that reopens one fails here.
 
 The bombs are valid files (``tests/bombs.py`` builds them in well under a second): a reader that
-inflates them gets hundreds of megabytes of zeros. Each runs in a child process that reports
-how far its peak memory grew during the read (``ru_maxrss`` after the imports and after).
+inflates them gets hundreds of megabytes of zeros. The CLI's refusal runs in a child process that
+reports how far its peak memory (``ru_maxrss``) grew during the read; the others are measured
+in this process with ``tracemalloc`` (which counts Python's and numpy's allocations).
 """
 
 import contextlib
@@ -169,7 +170,6 @@ def _torch_zip_bomb(n: int = 300_000_000) -> bytes:
         members = [Member(i.filename, zf.read(i)) for i in zf.infolist()]
     members.append(Member(members[0].name.split("/")[0] + "/padding", b"", n))
     import tempfile
-    from pathlib import Path
 
     with tempfile.TemporaryDirectory() as tmp:
         return write_zip(Path(tmp) / "t.zip", members).read_bytes()

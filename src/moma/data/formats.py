@@ -17,7 +17,10 @@ Formats:
 
 ``load_demos(path)`` opens the file through ``moma.files.open_regular`` (no FIFOs, devices or link
 loops), detects the format and raises ``DataError`` naming the file, the trajectory and the field
-for anything it cannot use.
+for anything it cannot use. What a file's arrays need in all, as their headers declare it, is
+checked against what moma reads from one file (``moma.files.ReadBudget``: 2 GB unless
+``MOMA_MAX_READ_BYTES`` says otherwise) before any of it is read; ``read_demos`` reads an opened
+file or a zip member (a saved learner's ``demos.npz``) the same way.
 """
 
 from __future__ import annotations
