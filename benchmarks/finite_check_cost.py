@@ -1,7 +1,7 @@
 """What the finiteness check costs the offline learners: its time per point against the time of
 the chunk of updates it follows, measured side by side in one run.
 
-    python benchmarks/finite_check_cost.py [--algo bc] [--chunks 6]
+    python benchmarks/finite_check_cost.py [--algo bc] [--chunks 6] [--threads 1]
 
 The learner trains on random Pendulum-shaped data (obs 3, act 1; the paper's networks for each
 algorithm) with ``log_every`` at its default (500 updates a point). Reported: the mean time of
@@ -21,7 +21,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algo", default="bc", choices=("bc", "advil", "valuedice"))
     parser.add_argument("--chunks", type=int, default=6)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (more than the free cores slows both sides alike)")
     args = parser.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
 
     from moma.algorithms import get_learner
     from moma.data import Dataset, Trajectory

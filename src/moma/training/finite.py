@@ -38,8 +38,11 @@ def check_finite(who: str, where: str, metrics: Mapping[str, object] = {},
             which = "" if array.ndim == 0 else f" (network {int(np.flatnonzero(~np.isfinite(array.reshape(-1)))[0])})"
             raise Diverged(f"{who}: {key} is {_show(bad)}{which} {where}; {_ADVICE}")
     with torch.no_grad():
-        for name, tensor in parameters:
-            if tensor is not None and not bool(torch.isfinite(tensor).all()):
+        tensors = [(name, tensor) for name, tensor in parameters if tensor is not None]
+        if not tensors or bool(torch.stack([torch.isfinite(t).all() for _, t in tensors]).all()):
+            return  # one synchronisation for all of them; the loop below only names the culprit
+        for name, tensor in tensors:
+            if not bool(torch.isfinite(tensor).all()):
                 count = int((~torch.isfinite(tensor)).sum())
                 raise Diverged(f"{who}: parameter {name} holds {count} non-finite value{'s' if count != 1 else ''} "
                                f"of {tensor.numel()} {where}; {_ADVICE}")
