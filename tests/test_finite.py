@@ -67,7 +67,7 @@ def test_stacked_training_stops_alike():
 def test_dagger_stops_in_the_round_that_diverged():
     from moma.algorithms import dagger
 
-    cfg = dagger.DAgger.config_for("moma/Forest-v0", rounds=2, steps=20, trajs_per_round=1, eval_episodes=1, lr=1e30)
+    cfg = dagger.DAgger.config_for("moma/Forest-v0", rounds=2, updates_per_round=20, trajs_per_round=1, eval_episodes=1, lr=1e30)
     learner = dagger.DAgger("moma/Forest-v0", config=cfg, seed=0)
     with pytest.raises(Diverged, match=r"^dagger: (\w+ is NaN|parameter \S+ holds \d+ non-finite values? of \d+) in round 0; training stopped there"):
         learner.learn(2)

@@ -99,6 +99,9 @@ def load_sb3_expert(path: str | os.PathLike, env_id: str | None = None, trusted:
             ) from None
     import stable_baselines3 as sb3
 
+    from moma.files import check_zip_file
+
+    check_zip_file(path, "an SB3 model zip")  # what SB3's load would inflate, within the read budget, before it runs
     model = getattr(sb3, sb3_algo_of(path, data)).load(path, device=device)
     return SB3Expert(model, name=path.name)
 
