@@ -29,6 +29,8 @@ _EXPORTS = {
     "GAIL": "moma.algorithms.gail", "SQIL": "moma.algorithms.sqil", "AdRIL": "moma.algorithms.adril",
     "DAgger": "moma.algorithms.dagger", "DAeQuIL": "moma.algorithms.daequil",
     "get_learner": "moma.algorithms",
+    # the registry of learners (moma.learners): variants of your own, by name
+    "register_learner": "moma.learners",
     # training
     "train": "moma.training", "Learner": "moma.training", "Callback": "moma.training", "TrainResult": "moma.training",
     "MetricsWriter": "moma.training", "JSONLinesWriter": "moma.training", "TensorBoardWriter": "moma.training",
@@ -41,6 +43,7 @@ _EXPORTS = {
 
 if TYPE_CHECKING:  # pragma: no cover
     from moma.algorithms import get_learner
+    from moma.learners import register_learner
     from moma.algorithms.adril import AdRIL
     from moma.algorithms.advil import AdVIL
     from moma.algorithms.bc import BC

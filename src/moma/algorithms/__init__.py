@@ -20,22 +20,35 @@ so importing moma does not import Stable-Baselines3.
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Iterator
 
-from moma.errors import ConfigError
+from moma import learners as _registry
 
-#: name -> (module, class), in the order ``moma train --help`` lists them
-LEARNERS: dict[str, tuple[str, str]] = {
-    "bc": ("moma.algorithms.bc", "BC"),
-    "valuedice": ("moma.algorithms.valuedice", "ValueDICE"),
-    "advil": ("moma.algorithms.advil", "AdVIL"),
-    "gail": ("moma.algorithms.gail", "GAIL"),
-    "sqil": ("moma.algorithms.sqil", "SQIL"),
-    "adril": ("moma.algorithms.adril", "AdRIL"),
-    "dagger": ("moma.algorithms.dagger", "DAgger"),
-    "daequil": ("moma.algorithms.daequil", "DAeQuIL"),
-}
-_BY_CLASS = {cls: (module, cls) for module, cls in LEARNERS.values()}
+
+class _Learners(Mapping):
+    """name -> (module, class) of every registered learner (``moma.learners``: the eight below
+    first, then those registered or installed), read live, importing none of them."""
+
+    def __getitem__(self, name: str) -> tuple[str, str]:
+        if name not in _registry.learner_names():
+            raise KeyError(name)
+        module, _, cls = _registry.learner_target(name).partition(":")
+        return module, cls
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(_registry.learner_names())
+
+    def __len__(self) -> int:
+        return len(_registry.learner_names())
+
+    def __repr__(self) -> str:
+        return f"LEARNERS({dict(self)!r})"
+
+
+#: name -> (module, class), in the order ``moma train --help`` lists them (``moma.learners``)
+LEARNERS: Mapping[str, tuple[str, str]] = _Learners()
+_BY_CLASS = {cls: (module, cls) for module, _, cls in (t.partition(":") for t in _registry.BUILTIN.values())}
 
 if TYPE_CHECKING:  # pragma: no cover
     from moma.algorithms.adril import AdRIL
@@ -49,12 +62,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def get_learner(name: str):
-    """The learner class of algorithm ``name`` (``"bc"``, ..., ``"daequil"``)."""
-    try:
-        module, cls = LEARNERS[name]
-    except KeyError:
-        raise ConfigError(f"no algorithm named {name!r}; known: {', '.join(LEARNERS)}") from None
-    return getattr(importlib.import_module(module), cls)
+    """The learner class registered as ``name`` (``"bc"``, ..., ``"daequil"``, or one registered
+    with ``moma.register_learner`` or installed through the ``moma.learners`` entry points)."""
+    return _registry.get_learner(name)
 
 
 def __getattr__(attr: str):

@@ -21,10 +21,10 @@ TrainerFn = Callable[..., Mapping[str, float]]
 class TrainerNotAvailable(MomaError):
     """A figure needs a trainer whose module is not importable."""
 
-# Every algorithm of moma.algorithms trains through one trainer (the public API beneath it).
+# The trainers that are not learners. Every learner of the registry (``moma.learners``: the eight
+# algorithms and any registered or installed) trains through one trainer, the public API beneath it.
 _TRAINERS: dict[str, str] = {"toy": "moma.experiments.toy:train_run", "bounds": "moma.tabular.bounds:train_run"}
-_TRAINERS.update({name: "moma.experiments.trainers:train_run" for name in
-                  ("bc", "valuedice", "advil", "gail", "sqil", "adril", "dagger", "daequil")})
+LEARNER_TRAINER = "moma.experiments.trainers:train_run"
 
 
 def register_trainer(name: str, fn: str | TrainerFn) -> None:
@@ -54,15 +54,20 @@ def register_trainer(name: str, fn: str | TrainerFn) -> None:
 
 
 def trainer_target(name: str) -> str:
-    """The ``module:function`` string registered under ``name``."""
-    try:
+    """The ``module:function`` string registered under ``name`` (a learner's: ``LEARNER_TRAINER``)."""
+    from moma.learners import learner_names
+
+    if name in _TRAINERS:
         return _TRAINERS[name]
-    except KeyError:
-        raise ConfigError(f"no trainer named {name!r}; known: {', '.join(sorted(_TRAINERS))}") from None
+    if name in learner_names():
+        return LEARNER_TRAINER
+    raise ConfigError(f"no trainer named {name!r}; known: {', '.join(trainer_names())}") from None
 
 
 def trainer_names() -> list[str]:
-    return sorted(_TRAINERS)
+    from moma.learners import learner_names
+
+    return sorted({*_TRAINERS, *learner_names()})
 
 
 def resolve_target(target: str) -> TrainerFn:
@@ -104,9 +109,9 @@ def check_trainers(names: Sequence[str], what: str) -> None:
     if not problems:
         return
     if set(problems.values()) == {"not written yet"}:
-        details = f" ({', '.join(_TRAINERS[n] for n in problems)}), not written yet"
+        details = f" ({', '.join(trainer_target(n) for n in problems)}), not written yet"
     else:
-        details = ": " + "; ".join(f"{n} ({_TRAINERS[n]}): {p}" for n, p in problems.items())
+        details = ": " + "; ".join(f"{n} ({trainer_target(n)}): {p}" for n, p in problems.items())
     plural = "s" if len(problems) > 1 else ""
     raise TrainerNotAvailable(f"{what} needs the trainer{plural} {', '.join(problems)}{details}")
 

@@ -113,13 +113,16 @@ def _show(value: Any) -> str:
 
 
 def register(sub) -> None:
-    from moma.algorithms import LEARNERS
+    """``moma train NAME`` for every learner of the registry (``moma.learners``): the built-ins,
+    those registered in this process and those installed through the ``moma.learners`` entry
+    points. Each one's options (and its module) load only when its command is parsed."""
+    from moma.learners import learner_names
 
     p = sub.add_parser("train", help="train one of the paper's imitation learners",
                        description="Train an imitation learner; each algorithm lists its Config's fields as options.")
     s = p.add_subparsers(dest="algorithm", metavar="ALGORITHM", required=True)
-    for name, (module, _) in LEARNERS.items():
-        doc = _module_doc(module) or name
+    for name in learner_names():
+        doc = _learner_doc(name) or name
         q = s.add_parser(name, help=doc.split("\n")[0], description=doc.split("\n\n")[0],
                          formatter_class=argparse.RawDescriptionHelpFormatter)
         q.vocabulary_owner = name  # "did you mean" reads this learner's replaced names (moma.cli)
@@ -127,6 +130,20 @@ def register(sub) -> None:
             q.lazy = functools.partial(add_learner_options, q, name)
         else:
             add_learner_options(q, name)
+
+
+def _learner_doc(name: str) -> str:
+    """What ``moma train --help`` says of learner ``name``: its module's docstring, read without
+    importing it (a class registered in the process: the class's docstring)."""
+    from moma.learners import BUILTIN, _entry
+
+    entry = BUILTIN.get(name) or _entry(name)
+    if not isinstance(entry, str):
+        return (entry.__doc__ or "").strip()
+    try:
+        return _module_doc(entry.partition(":")[0])
+    except Exception:  # an installed package whose source cannot be read: its name will do
+        return ""
 
 
 def _module_doc(module: str) -> str:
@@ -156,7 +173,8 @@ def add_learner_options(q: argparse.ArgumentParser, name: str) -> None:
     q.add_argument("--overwrite", action="store_true", help="start the run over when the store already holds it (default: resume or skip)")
     q.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
                    help="where the networks run: cpu (default), cuda, or auto (cuda when torch sees a GPU); not part of the run's id")
-    fields = add_config_options(q.add_argument_group(f"{name} config (moma.algorithms.{name}.Config)"), cls.Config, skip=RUN_OPTIONS)
+    fields = add_config_options(q.add_argument_group(f"{name} config ({cls.Config.__module__}.{cls.Config.__qualname__})"), cls.Config,
+                                skip=RUN_OPTIONS)
     q.set_defaults(func=lambda args, cls=cls, fields=tuple(fields): run(args, cls, fields))
 
 

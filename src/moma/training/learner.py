@@ -27,7 +27,6 @@ learner, or drawing from the global generators, between construction and ``learn
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import io
 import json
 import functools
@@ -411,15 +410,15 @@ def read_learner_file(path: Path) -> tuple[dict, bytes, Any]:
 
 
 def resolve_learner_class(target: str, path: Path) -> type[Learner]:
-    module, _, qualname = target.partition(":")
-    if not module.startswith("moma.algorithms."):
-        raise DataError(f"{path}: learner.json names {target!r}, not one of moma's learners")
-    try:
-        cls = getattr(importlib.import_module(module), qualname)
-    except (ImportError, AttributeError):
-        raise DataError(f"{path}: learner.json names {target!r}, which this moma does not have") from None
-    if not (isinstance(cls, type) and issubclass(cls, Learner)):
-        raise DataError(f"{path}: {target!r} is not a moma learner")
+    """The class a saved learner names (``"module:Class"``), if it is registered
+    (``moma.learners``: the built-ins, those registered in the process and those installed
+    through entry points): an allowlist, so a file never makes moma import what it names."""
+    from moma.learners import registered_class
+
+    cls = registered_class(target)
+    if cls is None:
+        raise DataError(f"{path}: learner.json names {target!r}, not one of the registered learners "
+                        "(moma.register_learner, or the moma.learners entry points)")
     return cls
 
 
