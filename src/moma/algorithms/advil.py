@@ -107,6 +107,9 @@ class AdVILStack(O.OfflineStack):
         return torch.tanh(out) if self.cfg.squash == "tanh" else out
 
     def update(self, step: int, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One policy step, then one critic step, on one minibatch. Its parts are methods a
+        variant overrides: ``policy_regulariser``, ``critic_penalty``, and ``after_policy_step``
+        / ``after_critic_step`` (run after each player's optimiser step)."""
         cfg = self.cfg
         idx = batch["idx"]
         obs = O.gather(self.data.obs, idx)  # (S, B, d)
@@ -116,13 +119,13 @@ class AdVILStack(O.OfflineStack):
         # policy step: minimise the gap (its learner term) + MSE + orthogonal regulariser
         pi_acts = self.act(obs)
         f_learner = self.f(torch.cat([obs, pi_acts], -1)).squeeze(-1)
-        ortho, _ = orthogonal_penalty(self.pi.weights, cfg.ortho_weight, gram=cfg.ortho_gram)
-        pi_loss, m_pi = advil_pi_loss(f_learner, pi_acts, acts, cfg.mse_weight, ortho)
+        pi_loss, m_pi = advil_pi_loss(f_learner, pi_acts, acts, cfg.mse_weight, self.policy_regulariser())
         # Gradients for pi alone: autograd then skips the critic's weight gradients.
         O.set_grads(self.pi_params, torch.autograd.grad(pi_loss.sum(), self.pi_params))
         if clip:
             O.clip_grad_norm_stacked(self.pi_params, cfg.max_grad_norm)
         self.opt_pi.step()
+        self.after_policy_step()
 
         # critic step: maximise the gap against the updated policy, with the gradient penalty
         with torch.no_grad():
@@ -132,15 +135,39 @@ class AdVILStack(O.OfflineStack):
         values = self.f(torch.cat([learner_sa, expert_sa], 1)).squeeze(-1)  # one pass for both
         eps = batch["eps"]
         interpolates = eps * expert_sa + (1 - eps) * learner_sa
-        gp, m_gp = gradient_norm_penalty(self.f.input_gradient(interpolates), cfg.grad_target, cfg.gp_weight)
+        gp, m_gp = self.critic_penalty(interpolates, cfg.grad_target, cfg.gp_weight)
         f_loss, m_f = advil_f_loss(values[:, :n], values[:, n:], gp)
         O.set_grads(self.f_params, torch.autograd.grad(f_loss.sum(), self.f_params))
         if clip:
             O.clip_grad_norm_stacked(self.f_params, cfg.max_grad_norm)
         self.opt_f.step()
+        self.after_critic_step()
         return {"pi_loss": m_pi["pi_loss"], "mse": m_pi["mse"], "f_loss": m_f["f_loss"], "gap": m_f["gap"],
                 "f_expert": m_f["f_expert"], "f_learner": m_f["f_learner"], "grad_norm": m_gp["grad_norm"],
                 "gradient_penalty": m_gp["gradient_penalty"]}
+
+    # -- the parts of an update a variant overrides -----------------------------------------------
+    def policy_regulariser(self) -> torch.Tensor:
+        """(S,) added to the policy's loss: the orthogonal regulariser of its weights (Table 11).
+        The stacked networks are no ``nn.Module``: a weight penalty of another kind goes here, as
+        a function of ``self.pi.weights`` (S, out, in) and ``self.pi.biases``."""
+        ortho, _ = orthogonal_penalty(self.pi.weights, self.cfg.ortho_weight, gram=self.cfg.ortho_gram)
+        return ortho
+
+    def critic_penalty(self, points: torch.Tensor, target: float, weight: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """(S,) added to the critic's loss, and its metrics ``grad_norm`` and ``gradient_penalty``:
+        ``weight`` x the two-sided penalty (||grad f|| - ``target``)^2 at ``points`` (S, B, d),
+        interpolates between expert and policy pairs (Table 11). ``self.f.input_gradient(points)``
+        is f's input gradient with a graph to its weights."""
+        return gradient_norm_penalty(self.f.input_gradient(points), target, weight)
+
+    def after_policy_step(self) -> None:
+        """Called after each optimiser step of the policy (a projection of ``self.pi``'s weights,
+        under ``torch.no_grad()``, goes here)."""
+
+    def after_critic_step(self) -> None:
+        """Called after each optimiser step of the critic (spectral normalisation of ``self.f``'s
+        weights, under ``torch.no_grad()``, goes here: torch's parametrizations need an ``nn.Module``)."""
 
     # -- the detector, policies, state -----------------------------------------------------------
     def make_detector(self):

@@ -158,11 +158,13 @@ class ValueDICEStack(O.OfflineStack):
         shuffled = torch.gather(next_in.detach(), 1, batch["perm"].unsqueeze(-1).expand_as(next_in))
         alpha = batch["alpha"]
         inter = alpha * expert_in + (1 - alpha) * shuffled
-        gp, m_gp = gradient_norm_penalty(self.nu.input_gradient(inter), cfg.grad_target, cfg.gp_weight)
-        ortho, _ = orthogonal_penalty(self.pi.weights, cfg.ortho_weight, gram="rows")
-        return j, gp, ortho, {**m, **m_gp}
+        gp, m_gp = self.critic_penalty(inter, cfg.grad_target, cfg.gp_weight)
+        return j, gp, self.policy_regulariser(), {**m, **m_gp}
 
     def update(self, step: int, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One step of both players from one backward pass (nu first, then pi). Its parts are
+        methods a variant overrides: ``critic_penalty`` (nu's), ``policy_regulariser``, and
+        ``after_critic_step`` / ``after_policy_step`` (run after each player's optimiser step)."""
         j, gp, ortho, m = self.terms(batch)
         nu_loss, pi_loss = valuedice_losses(j, gp, ortho)
         # One backward: nu gets d(J + gp)/dnu; through the reversal pi gets d(-J)/dpi; ortho only
@@ -170,9 +172,33 @@ class ValueDICEStack(O.OfflineStack):
         grads = torch.autograd.grad((j + gp + ortho).sum(), self.nu_params + self.pi_params)
         O.set_grads(self.nu_params + self.pi_params, grads)
         self.opt_nu.step()
+        self.after_critic_step()
         self.opt_pi.step()
+        self.after_policy_step()
         return {"objective": m["objective"], "nu_loss": nu_loss.detach(), "pi_loss": pi_loss.detach(),
                 "nu_expert": m["nu_expert"], "grad_norm": m["grad_norm"], "gradient_penalty": m["gradient_penalty"]}
+
+    # -- the parts of an update a variant overrides -----------------------------------------------
+    def policy_regulariser(self) -> torch.Tensor:
+        """(S,) added to the policy's loss: the orthogonal regulariser of its weights (W W^T, the
+        release's). The stacked networks are no ``nn.Module``: a weight penalty of another kind goes
+        here, as a function of ``self.pi.weights`` (S, out, in) and ``self.pi.biases``."""
+        ortho, _ = orthogonal_penalty(self.pi.weights, self.cfg.ortho_weight, gram="rows")
+        return ortho
+
+    def critic_penalty(self, points: torch.Tensor, target: float, weight: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """(S,) added to nu's loss, and its metrics ``grad_norm`` and ``gradient_penalty``:
+        ``weight`` x the two-sided penalty (||grad nu|| - ``target``)^2 at ``points`` (S, B, d),
+        expert inputs mixed with shuffled policy inputs. ``self.nu.input_gradient(points)`` is nu's
+        input gradient with a graph to its weights."""
+        return gradient_norm_penalty(self.nu.input_gradient(points), target, weight)
+
+    def after_critic_step(self) -> None:
+        """Called after each optimiser step of nu (a projection of ``self.nu``'s weights, under
+        ``torch.no_grad()``, goes here: torch's parametrizations need an ``nn.Module``)."""
+
+    def after_policy_step(self) -> None:
+        """Called after each optimiser step of the policy."""
 
     def policy(self, k: int = 0):
         """Seed k's policy as a ``MomaPolicy``: the actor's mode (tanh of the mean; argmax)."""

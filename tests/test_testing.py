@@ -1,0 +1,109 @@
+"""moma.testing.check_learner: every built-in learner keeps the contract, and a broken one is caught."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+import moma
+from moma.testing import LearnerCheckFailed, check_learner, first_difference
+
+
+def tiny(cls, **concepts):
+    """``cls.Config`` with each concept of ``moma.config.VOCABULARY`` set under the name the Config
+    has for it (its one name, or a name it replaces), so that these tests read the same before and
+    after a rename."""
+    from moma.config import VOCABULARY
+
+    names = {f.name for f in dataclasses.fields(cls.Config)}
+    values = {}
+    for concept, value in concepts.items():
+        term = VOCABULARY.get(concept)
+        old = [o.rpartition(".")[2] for o in (term.replaces if term else ()) if "." not in o or o.startswith(f"{cls.name}.")]
+        found = [n for n in (concept, *old) if n in names]
+        assert found, f"{cls.name}'s Config has no field for {concept}"
+        values[found[0]] = value
+    return cls.Config(**values)
+
+
+OFFLINE = dict(steps=100, log_every=50, checkpoint_every=50, eval_episodes=1, progress=False, batch_size=32, hidden=(32, 32))
+SAC = dict(steps=200, eval_every=100, eval_episodes=1, train_freq=8, gradient_steps=2, batch_size=32, buffer_size=1_000,
+           learning_starts=50, hidden=(32, 32))
+CASES = {
+    "BC": ("Pendulum-v1", OFFLINE),
+    "ValueDICE": ("Pendulum-v1", OFFLINE),
+    "AdVIL": ("Pendulum-v1", OFFLINE),
+    "GAIL": ("Pendulum-v1", dict(steps=128, n_envs=1, n_steps=64, eval_every=64, eval_episodes=1, batch_size=32, hidden=(32, 32))),
+    "SQIL": ("Pendulum-v1", SAC),
+    "AdRIL": ("Pendulum-v1", dict(SAC, f_update_every=60, restart_every=100)),
+    "DAgger": ("CartPole-v1", dict(rounds=2, trajs_per_round=1, updates_per_round=50, eval_episodes=1)),
+    "DAeQuIL": ("CartPole-v1", dict(rounds=2, trajs_per_round=1, updates_per_round=30, f_updates_per_round=20, eval_episodes=1)),
+}
+
+
+@pytest.fixture(scope="module")
+def pendulum_demos():
+    from moma.envs import make_env
+    from moma.experts.base import CallableExpert
+
+    env = make_env("Pendulum-v1")
+    expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
+                            env.observation_space, env.action_space)
+    return moma.collect_demos(expert, "Pendulum-v1", n_trajs=2, seed=0)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_every_builtin_learner_passes_check_learner(name, pendulum_demos, cartpole_expert_dir, tmp_path):
+    torch.set_num_threads(1)
+    env, settings = CASES[name]
+    cls = getattr(moma, name)
+    inputs = {"demos": pendulum_demos} if "demos" in cls.needs else {"expert": moma.load_expert(cartpole_expert_dir, env)}
+    report = check_learner(cls, env, **inputs, config=tiny(cls, **settings), workdir=tmp_path)
+    assert report["points"] >= 2 and 0 < report["checkpoint_every"] < report["steps"]
+
+
+class _Forgetful(moma.BC):
+    """BC whose state_dict leaves out its optimiser: a resume then differs."""
+
+    name = "bc-forgetful"
+
+    def state_dict(self):
+        state = super().state_dict()
+        state["core"] = {k: v for k, v in state["core"].items() if "opt" not in k} if "core" in state else state
+        return state
+
+
+def test_check_learner_names_what_a_learner_breaks(pendulum_demos, tmp_path):
+    class Noisy(moma.BC):  # its metrics go out through its points, plus one it makes up each time
+        name = "bc-noisy"
+        calls = 0
+
+        def _learn(self, n, callbacks, progress):
+            class Tag(moma.Callback):
+                pass
+            super()._learn(n, callbacks, progress)
+            type(self).calls += 1
+            callbacks.on_point(self, self.step, {"calls": float(type(self).calls)})
+
+    moma.register_learner("bc-noisy", Noisy)
+    try:
+        with pytest.raises(LearnerCheckFailed, match="^metrics: "):
+            check_learner(Noisy, "Pendulum-v1", demos=pendulum_demos, config=moma.BC.Config(**{k: v for k, v in OFFLINE.items()
+                                                                                                  if k != "batch_size"}),
+                          workdir=tmp_path)
+    finally:
+        moma.learners.unregister_learner("bc-noisy")
+
+
+def test_first_difference_says_where():
+    a = {"w": [torch.zeros(2), np.ones(3)], "n": 1, "x": float("nan")}
+    assert first_difference(a, {"w": [torch.zeros(2), np.ones(3)], "n": 1, "x": float("nan")}) is None
+    assert first_difference(a, {"w": [torch.zeros(2), np.array([1.0, 2.0, 1.0])], "n": 1, "x": float("nan")}) == \
+        "state['w'][1]: values differ (largest gap 1)"
+    assert first_difference(a, {"w": [torch.zeros(2)], "n": 1, "x": 0.0}) == "state['w']: lengths 2 vs 1"
+    assert first_difference(a, {"w": a["w"], "n": 2, "x": float("nan")}) == "state['n']: 1 vs 2"
+    assert first_difference({"a": 1}, {"b": 1}) == "state: keys ['a', 'b'] in one only"
+    assert first_difference(torch.zeros(2), torch.zeros(3)).startswith("state: float32[2] vs float32[3]")
