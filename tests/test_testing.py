@@ -9,6 +9,7 @@ import pytest
 import torch
 
 import moma
+from moma.errors import DataError
 from moma.testing import LearnerCheckFailed, check_learner, first_difference
 
 
@@ -65,37 +66,59 @@ def test_every_builtin_learner_passes_check_learner(name, pendulum_demos, cartpo
     assert report["points"] >= 2 and 0 < report["checkpoint_every"] < report["steps"]
 
 
-class _Forgetful(moma.BC):
-    """BC whose state_dict leaves out its optimiser: a resume then differs."""
+@pytest.fixture
+def registered():
+    """Register test learners; forget them after."""
+    names = []
+
+    def register(cls):
+        moma.register_learner(cls.name, cls)
+        names.append(cls.name)
+        return cls
+
+    yield register
+    for name in names:
+        moma.learners.unregister_learner(name)
+
+
+BC_TINY = {k: v for k, v in OFFLINE.items() if k != "hidden"}
+
+
+class Forgetful(moma.BC):
+    """BC whose load_state_dict forgets to restore its minibatch generators."""
 
     name = "bc-forgetful"
 
-    def state_dict(self):
-        state = super().state_dict()
-        state["core"] = {k: v for k, v in state["core"].items() if "opt" not in k} if "core" in state else state
-        return state
+    def load_state_dict(self, state):
+        kept = self.core.random.state_dict()
+        super().load_state_dict(state)
+        self.core.random.load_state_dict(kept)
 
 
-def test_check_learner_names_what_a_learner_breaks(pendulum_demos, tmp_path):
-    class Noisy(moma.BC):  # its metrics go out through its points, plus one it makes up each time
-        name = "bc-noisy"
-        calls = 0
+class Chatty(moma.BC):
+    """BC that reports, at the end of each learn, a number that is not part of its learning."""
 
-        def _learn(self, n, callbacks, progress):
-            class Tag(moma.Callback):
-                pass
-            super()._learn(n, callbacks, progress)
-            type(self).calls += 1
-            callbacks.on_point(self, self.step, {"calls": float(type(self).calls)})
+    name = "bc-chatty"
+    calls = 0
 
-    moma.register_learner("bc-noisy", Noisy)
-    try:
-        with pytest.raises(LearnerCheckFailed, match="^metrics: "):
-            check_learner(Noisy, "Pendulum-v1", demos=pendulum_demos, config=moma.BC.Config(**{k: v for k, v in OFFLINE.items()
-                                                                                                  if k != "batch_size"}),
-                          workdir=tmp_path)
-    finally:
-        moma.learners.unregister_learner("bc-noisy")
+    def _learn(self, n, callbacks, progress):
+        super()._learn(n, callbacks, progress)
+        type(self).calls += 1
+        callbacks.on_point(self, self.step, {"calls": float(type(self).calls)})
+
+
+def test_check_learner_names_what_a_learner_breaks(pendulum_demos, registered, tmp_path):
+    demos = pendulum_demos
+    with pytest.raises(LearnerCheckFailed, match=r"^save and load: the loaded learner's state differs at state\['core'\]\['random'\]"):
+        check_learner(registered(Forgetful), "Pendulum-v1", demos=demos, config=moma.BC.Config(**BC_TINY), workdir=tmp_path / "f")
+    with pytest.raises(LearnerCheckFailed, match="^metrics: a callback of learn saw"):
+        check_learner(registered(Chatty), "Pendulum-v1", demos=demos, config=moma.BC.Config(**BC_TINY), workdir=tmp_path / "c")
+    with pytest.raises(LearnerCheckFailed, match="^smoke: steps must be positive"):
+        check_learner(moma.BC, "Pendulum-v1", demos=demos, config=moma.BC.Config(**BC_TINY), steps=0, workdir=tmp_path / "z")
+    # an unregistered class cannot be loaded back: the check says so (the registry is load's allowlist)
+    with pytest.raises(DataError, match="not one of the registered learners"):
+        check_learner(type("Unlisted", (moma.BC,), {"name": "bc-unlisted"}), "Pendulum-v1", demos=demos,
+                      config=moma.BC.Config(**BC_TINY), workdir=tmp_path / "u")
 
 
 def test_first_difference_says_where():
