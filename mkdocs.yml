@@ -92,6 +92,7 @@ nav:
   - Getting started: getting-started.md
   - Coming from imitation or SB3: coming-from.md
   - Training: training.md
+  - Extending moma: extending.md
   - Concepts: concepts.md
   - Algorithms:
       - Behavioural cloning: algorithms/bc.md
