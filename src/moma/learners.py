@@ -125,10 +125,15 @@ def _entry(name: str) -> type | str:
         raise ConfigError(f"no learner named {name!r}; known: {', '.join(_REGISTRY)}") from None
 
 
-def _check_class(name: str, cls: Any) -> None:
-    from moma.training.learner import Learner
+def _is_learner_class(cls: Any) -> bool:
+    """A subclass of ``moma.training.Learner`` (read from its bases: the registry stands below the
+    learner module, which reads it, and imports nothing of it)."""
+    return isinstance(cls, type) and any(f"{base.__module__}.{base.__qualname__}" == "moma.training.learner.Learner"
+                                         for base in cls.__mro__)
 
-    if not (isinstance(cls, type) and issubclass(cls, Learner)):
+
+def _check_class(name: str, cls: Any) -> None:
+    if not _is_learner_class(cls):
         raise ConfigError(f"learner {name!r}: {cls!r} is not a moma.training.Learner subclass")
     if getattr(cls, "name", None) != name:
         raise ConfigError(f"learner {name!r}: its class {cls.__qualname__} is named {getattr(cls, 'name', None)!r}; "
