@@ -265,6 +265,39 @@ def test_a_buffer_subclass_sets_itself_up_before_its_first_relabel(pendulum_demo
         make_offpolicy_learner("Pendulum-v1", cfg, 0, rows, SQILLabels(), buffer_class=dict)
 
 
+def test_an_offpolicy_learner_takes_its_buffer_class(pendulum_demos):
+    """A learner names its buffer (a subclass set up in its own __init__, before the first
+    relabel), and it trains, checkpoints and loads as the stock one does."""
+    from moma.algorithms.replay import ImitationReplayBuffer
+    from moma.algorithms.sqil import SQIL
+
+    class Bonus(ImitationReplayBuffer):
+        def __init__(self, *args, bonus: float, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.bonus = bonus
+
+        def relabel(self):
+            super().relabel()
+            self.expert_rewards += self.bonus
+
+    class BonusSQIL(SQIL):
+        def buffer_class(self):
+            return Bonus
+
+        def buffer_kwargs(self):
+            return {"bonus": 0.5}
+
+    demos = load_demos(pendulum_demos).first(2)
+    learner = BonusSQIL("Pendulum-v1", demos=demos, config=SQIL.Config(**SAC_TINY), seed=0).learn(64)
+    buffer = learner.model.replay_buffer
+    assert type(buffer) is Bonus and (buffer.expert_rewards == 1.5).all() and buffer.stats()["reward_expert"] == 1.5
+    stock = SQIL("Pendulum-v1", demos=demos, config=SQIL.Config(**SAC_TINY), seed=0)
+    assert type(stock.model.replay_buffer) is ImitationReplayBuffer
+    again = BonusSQIL("Pendulum-v1", demos=demos, config=SQIL.Config(**SAC_TINY), seed=0)
+    again.load_state_dict(learner.state_dict())
+    assert (again.model.replay_buffer.expert_rewards == 1.5).all()
+
+
 def test_old_buffer_checkpoints_load(pendulum_demos):
     """A buffer state from before labelers (no "labeler" nor "labelled"; the Gaussian kernel's
     centres among the buffer's keys) loads and continues exactly."""

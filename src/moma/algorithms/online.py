@@ -274,7 +274,8 @@ class OffPolicyLearner(OnlineLearner):
     """SQIL and AdRIL: SAC (or soft Q-learning DQN) whose replay buffer, an
     ``ImitationReplayBuffer``, holds the expert's rows beside the learner's and rewards them all
     with the learner's ``labeler()``, relabelling every ``round_length()`` environment steps
-    (None: never). A new imitation reward is a subclass with another ``labeler()``."""
+    (None: never). A new imitation reward is a subclass with another ``labeler()``; a buffer of
+    another kind, one with another ``buffer_class()``."""
 
     def labeler(self) -> "Labeler":
         raise NotImplementedError
@@ -282,13 +283,23 @@ class OffPolicyLearner(OnlineLearner):
     def round_length(self) -> int | None:
         return None
 
+    def buffer_class(self) -> type:
+        """The replay buffer: ``ImitationReplayBuffer`` or a subclass of it (its own ``__init__``
+        arguments from ``buffer_kwargs()``); it may set itself up before its first relabel."""
+        from moma.algorithms.replay import ImitationReplayBuffer
+
+        return ImitationReplayBuffer
+
+    def buffer_kwargs(self) -> dict[str, Any]:
+        return {}
+
     def build(self):
         from moma.algorithms.replay import expert_rows
         from moma.algorithms.sb3_glue import make_offpolicy_learner
 
         rows = expert_rows(self.demos, self.action_space)
         return make_offpolicy_learner(self.env_id, self.config, self.seed, rows, self.labeler(), round_length=self.round_length(),
-                                      device=self.device), None
+                                      buffer_class=self.buffer_class(), device=self.device, **self.buffer_kwargs()), None
 
     def statistics(self) -> dict[str, float]:
         return self.model.replay_buffer.stats()
