@@ -13,7 +13,9 @@ exact tabular toolkit for the paper's theory. The library's face::
 
 Every algorithm (``BC``, ``ValueDICE``, ``AdVIL``, ``GAIL``, ``SQIL``, ``AdRIL``, ``DAgger``,
 ``DAeQuIL``) is a ``moma.training.Learner``; ``moma.train`` runs one in a folder with evaluations,
-checkpoints and exact resume. Names load lazily: ``import moma`` stays light.
+checkpoints and exact resume; ``moma.register_learner`` adds a variant of your own to them (its
+name then works in ``moma train``, ``moma.get_learner`` and ``moma.load_learner``), and
+``moma.testing.check_learner`` checks it. Names load lazily: ``import moma`` stays light.
 """
 
 from __future__ import annotations

@@ -334,7 +334,9 @@ class Learner(ABC, metaclass=_OwnRandomness):
         """A learner saved by ``save``, ready to continue. Interactive learners whose expert is not
         named by their config (an object given as ``expert=``) need it given again, and so does a
         learner built on a ``gymnasium.Env`` instance or a factory its ``env=`` (never rebuilt
-        from the id alone). ``device``: where it continues (the file does not depend on it)."""
+        from the id alone). ``device``: where it continues (the file does not depend on it).
+        The class the file names must be registered (``moma.register_learner``, or the
+        ``moma.learners`` entry points): moma never imports a path because a file names it."""
         from moma.training.state import load_state_bytes
 
         path = Path(path)
