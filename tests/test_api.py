@@ -218,7 +218,7 @@ def test_the_wandb_writer_without_wandb_says_what_to_install(monkeypatch):
     import sys
 
     monkeypatch.setitem(sys.modules, "wandb", None)  # import wandb then fails
-    with pytest.raises(ConfigError, match=r'pip install "moma\[wandb\]"'):
+    with pytest.raises(ConfigError, match=r'pip install "moma-il\[wandb\]"'):
         moma.WandbWriter(project="x")
 
 

@@ -13,7 +13,9 @@ exact tabular toolkit for the paper's theory. The library's face::
 
 Every algorithm (``BC``, ``ValueDICE``, ``AdVIL``, ``GAIL``, ``SQIL``, ``AdRIL``, ``DAgger``,
 ``DAeQuIL``) is a ``moma.training.Learner``; ``moma.train`` runs one in a folder with evaluations,
-checkpoints and exact resume. Names load lazily: ``import moma`` stays light.
+checkpoints and exact resume; ``moma.register_learner`` adds a variant of your own to them (its
+name then works in ``moma train``, ``moma.get_learner`` and ``moma.load_learner``), and
+``moma.testing.check_learner`` checks it. Names load lazily: ``import moma`` stays light.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ _EXPORTS = {
     "GAIL": "moma.algorithms.gail", "SQIL": "moma.algorithms.sqil", "AdRIL": "moma.algorithms.adril",
     "DAgger": "moma.algorithms.dagger", "DAeQuIL": "moma.algorithms.daequil",
     "get_learner": "moma.algorithms",
+    # the registry of learners (moma.learners): variants of your own, by name
+    "register_learner": "moma.learners",
     # training
     "train": "moma.training", "Learner": "moma.training", "Callback": "moma.training", "TrainResult": "moma.training",
     "MetricsWriter": "moma.training", "JSONLinesWriter": "moma.training", "TensorBoardWriter": "moma.training",
@@ -41,6 +45,7 @@ _EXPORTS = {
 
 if TYPE_CHECKING:  # pragma: no cover
     from moma.algorithms import get_learner
+    from moma.learners import register_learner
     from moma.algorithms.adril import AdRIL
     from moma.algorithms.advil import AdVIL
     from moma.algorithms.bc import BC

@@ -27,7 +27,6 @@ learner, or drawing from the global generators, between construction and ``learn
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import io
 import json
 import functools
@@ -335,7 +334,9 @@ class Learner(ABC, metaclass=_OwnRandomness):
         """A learner saved by ``save``, ready to continue. Interactive learners whose expert is not
         named by their config (an object given as ``expert=``) need it given again, and so does a
         learner built on a ``gymnasium.Env`` instance or a factory its ``env=`` (never rebuilt
-        from the id alone). ``device``: where it continues (the file does not depend on it)."""
+        from the id alone). ``device``: where it continues (the file does not depend on it).
+        The class the file names must be registered (``moma.register_learner``, or the
+        ``moma.learners`` entry points): moma never imports a path because a file names it."""
         from moma.training.state import load_state_bytes
 
         path = Path(path)
@@ -430,15 +431,15 @@ def _check_learner_json(meta: Any, path: Path) -> None:
 
 
 def resolve_learner_class(target: str, path: Path) -> type[Learner]:
-    module, _, qualname = target.partition(":")
-    if not module.startswith("moma.algorithms."):
-        raise DataError(f"{path}: learner.json names {target!r}, not one of moma's learners")
-    try:
-        cls = getattr(importlib.import_module(module), qualname)
-    except (ImportError, AttributeError):
-        raise DataError(f"{path}: learner.json names {target!r}, which this moma does not have") from None
-    if not (isinstance(cls, type) and issubclass(cls, Learner)):
-        raise DataError(f"{path}: {target!r} is not a moma learner")
+    """The class a saved learner names (``"module:Class"``), if it is registered
+    (``moma.learners``: the built-ins, those registered in the process and those installed
+    through entry points): an allowlist, so a file never makes moma import what it names."""
+    from moma.learners import registered_class
+
+    cls = registered_class(target)
+    if cls is None:
+        raise DataError(f"{path}: learner.json names {target!r}, not one of the registered learners "
+                        "(moma.register_learner, or the moma.learners entry points)")
     return cls
 
 
