@@ -46,7 +46,7 @@ def demos():
     env = make_env("Pendulum-v1")
     expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
                             env.observation_space, env.action_space)
-    return moma.collect_demos(expert, "Pendulum-v1", n_trajs=2, seed=0)
+    return moma.collect_demos(expert, "Pendulum-v1", n_trajectories=2, seed=0)
 
 
 def test_the_one_sided_variant_is_a_few_lines(example):

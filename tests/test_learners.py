@@ -126,7 +126,7 @@ def pendulum_file(tmp_path_factory):
     env = make_env("Pendulum-v1")
     expert = CallableExpert(lambda obs: np.clip(-2 * obs[:, 2:3], -2, 2), env.observation_space, env.action_space)
     path = tmp_path_factory.mktemp("demos") / "demos.npz"
-    moma.save_demos(moma.collect_demos(expert, "Pendulum-v1", n_trajs=1, seed=0), path)
+    moma.save_demos(moma.collect_demos(expert, "Pendulum-v1", n_trajectories=1, seed=0), path)
     return path
 
 

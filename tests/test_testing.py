@@ -53,7 +53,7 @@ def pendulum_demos():
     env = make_env("Pendulum-v1")
     expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
                             env.observation_space, env.action_space)
-    return moma.collect_demos(expert, "Pendulum-v1", n_trajs=2, seed=0)
+    return moma.collect_demos(expert, "Pendulum-v1", n_trajectories=2, seed=0)
 
 
 @pytest.mark.parametrize("name", list(CASES))

@@ -58,6 +58,7 @@ def test_policy_loss_on_hand_made_discriminators():
 def test_pairwise_bc_pulls_to_the_batch_mean_label():
     # Two states labelled pi / 4 and pi (units -0.5 and 1); the policy proposes different headings at them.
     r0 = _round([[50.0, 20.0, math.pi / 2, 0.0], [40.0, 30.0, math.pi / 2, 1.0]], [[math.pi / 4], [math.pi]], 0)
+    torch.manual_seed(0)  # the core's initial weights come from the global generator: fixed, whatever ran before
     pairwise = daequil.DAeQuILCore(daequil.DAeQuIL.config_for(FOREST), FOREST, r0)  # the preset
     per_sample = daequil.DAeQuILCore(daequil.DAeQuIL.config_for(FOREST, bc_loss="mse"), FOREST, r0)
     per_sample.policy.load_state_dict(pairwise.policy.state_dict())

@@ -339,3 +339,17 @@ def test_online_configs_import_without_stable_baselines3():
             "from moma.algorithms.gail import Config as G\nS(); A(); G()\n"
             "assert 'stable_baselines3' not in sys.modules, sorted(m for m in sys.modules if 'stable' in m)\n")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_reading_the_policy_or_saving_between_two_learns_changes_no_update(tmp_path):
+    """learn, save (which builds .policy), learn gives the weights of learn, learn."""
+    import moma
+
+    demos = moma.collect_demos(lambda o: (o[:, 2] > 0).astype(np.int64), "CartPole-v1", 2, seed=0)
+    cfg = moma.SQIL.config_for("CartPole-v1", buffer_size=2_000)
+    plain = moma.SQIL("CartPole-v1", demos=demos, config=cfg, seed=0).learn(64).learn(64)
+    saved = moma.SQIL("CartPole-v1", demos=demos, config=cfg, seed=0).learn(64)
+    saved.save(tmp_path / "sqil.zip")
+    saved.learn(64)
+    for p, q in zip(plain.model.policy.parameters(), saved.model.policy.parameters()):
+        assert torch.equal(p, q)

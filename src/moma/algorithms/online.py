@@ -245,9 +245,14 @@ class OnlineLearner(Learner):
 
     @property
     def policy(self):
+        import torch
+
         from moma.algorithms.sb3_glue import to_moma_policy
 
-        return to_moma_policy(self.model, meta={"algorithm": self.name, "env_id": self.env_id, "seed": self.seed})
+        # the MomaPolicy's own initial weights are overwritten by the model's: drawing them must not move the
+        # generators SB3 trains with, or reading .policy (save() does) would change the updates that follow
+        with torch.random.fork_rng(devices=[]):
+            return to_moma_policy(self.model, meta={"algorithm": self.name, "env_id": self.env_id, "seed": self.seed})
 
     def final_metrics(self) -> dict[str, float]:
         return {"env_steps": float(self.step)}
