@@ -28,3 +28,18 @@ def cartpole_expert_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("cartpole-expert")
     train_expert("CartPole-v1", out, total_timesteps=2_048, seed=0, progress_bar=False, eval_episodes=2, checkpoint_every=1024)
     return out
+
+
+@pytest.fixture(scope="session")
+def pendulum_demos():
+    """Two Pendulum demonstrations of a fixed energy-shaping swing-up (deterministic, not an expert)."""
+    import numpy as np
+
+    import moma
+    from moma.envs import make_env
+    from moma.experts.base import CallableExpert
+
+    env = make_env("Pendulum-v1")
+    expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
+                            env.observation_space, env.action_space)
+    return moma.collect_demos(expert, "Pendulum-v1", n_trajectories=2, seed=0)

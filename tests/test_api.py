@@ -14,17 +14,6 @@ SAC = dict(steps=300, eval_every=150, eval_episodes=2, train_freq=8, gradient_st
            buffer_size=5_000, learning_starts=50)
 
 
-@pytest.fixture(scope="module")
-def pendulum_demos():
-    from moma.envs import make_env
-    from moma.experts.base import CallableExpert
-
-    env = make_env("Pendulum-v1")
-    expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
-                            env.observation_space, env.action_space)
-    return moma.collect_demos(expert, "Pendulum-v1", n_trajectories=2, seed=0)
-
-
 CASES = {
     "BC": ("Pendulum-v1", "demos", OFFLINE, 200),
     "ValueDICE": ("Pendulum-v1", "demos", dict(OFFLINE, batch_size=32), 200),

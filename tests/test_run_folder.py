@@ -55,14 +55,8 @@ def _can_lock_elsewhere(run_dir: Path) -> bool:
 
 
 @pytest.fixture(scope="module")
-def demos():
-    from moma.envs import make_env
-    from moma.experts.base import CallableExpert
-
-    env = make_env("Pendulum-v1")
-    expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
-                            env.observation_space, env.action_space)
-    return moma.collect_demos(expert, "Pendulum-v1", n_trajectories=2, seed=0)
+def demos(pendulum_demos):
+    return pendulum_demos
 
 
 def bc(demos):

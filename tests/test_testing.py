@@ -45,17 +45,6 @@ CASES = {
 }
 
 
-@pytest.fixture(scope="module")
-def pendulum_demos():
-    from moma.envs import make_env
-    from moma.experts.base import CallableExpert
-
-    env = make_env("Pendulum-v1")
-    expert = CallableExpert(lambda obs: np.clip(-8 * np.arctan2(obs[:, 1], obs[:, 0]) - 1.5 * obs[:, 2], -2, 2)[:, None],
-                            env.observation_space, env.action_space)
-    return moma.collect_demos(expert, "Pendulum-v1", n_trajectories=2, seed=0)
-
-
 @pytest.mark.parametrize("name", list(CASES))
 def test_every_builtin_learner_passes_check_learner(name, pendulum_demos, cartpole_expert_dir, tmp_path):
     torch.set_num_threads(1)
